@@ -1,0 +1,5 @@
+import sys
+
+from citywalker.cli import main
+
+sys.exit(main())

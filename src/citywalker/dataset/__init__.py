@@ -1,0 +1,1 @@
+"""Datasets on disk, training samples, feature cache and expert-data readers."""

@@ -1,0 +1,1 @@
+"""Image encoders, the CityWalker policy and checkpoint import."""

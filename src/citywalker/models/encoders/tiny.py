@@ -1,0 +1,35 @@
+"""A tiny random convolutional encoder for tests: fast, deterministic from its seed, no weights to load."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from citywalker.models.encoders.base import FrameEncoder, register_encoder
+
+
+@register_encoder("tiny")
+class TinyEncoder(FrameEncoder):
+    name = "tiny"
+
+    def __init__(self, dim: int = 32, size: int = 64, seed: int = 0):
+        super().__init__()
+        self.dim, self.size, self.seed = dim, size, seed
+        g = torch.Generator().manual_seed(seed)
+        self.conv1 = nn.Conv2d(3, 16, 5, stride=2, padding=2)
+        self.conv2 = nn.Conv2d(16, dim, 3, stride=2, padding=1)
+        with torch.no_grad():
+            for p in self.parameters():
+                p.copy_(torch.randn(p.shape, generator=g) * 0.2)
+
+    def preprocess(self, frames: torch.Tensor) -> torch.Tensor:
+        return F.interpolate(frames, size=(self.size, self.size), mode="bilinear", align_corners=False) - 0.5
+
+    def encode(self, x: torch.Tensor) -> torch.Tensor:
+        return self.conv2(F.relu(self.conv1(x))).mean(dim=(2, 3))
+
+    def describe(self) -> dict[str, Any]:
+        return {"name": self.name, "dim": self.dim, "size": self.size, "seed": self.seed}
