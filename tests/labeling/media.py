@@ -1,0 +1,81 @@
+"""Test media made on the fly: videos whose frames show their own index, and broken files.
+
+Frame i shows the 12 bits of i as vertical stripes (white = 1) across its top half, big enough to survive
+H.264, so a decoded frame says which source frame it is.
+"""
+
+from __future__ import annotations
+
+from fractions import Fraction
+from pathlib import Path
+
+import av
+import numpy as np
+
+BITS = 12
+
+
+def index_frame(i: int, width: int = 192, height: int = 96) -> np.ndarray:
+    img = np.full((height, width, 3), 60, np.uint8)
+    w = width // BITS
+    for b in range(BITS):
+        if (i >> b) & 1:
+            img[: height // 2, b * w : (b + 1) * w] = 230
+    return img
+
+
+def frame_index(img: np.ndarray) -> int:
+    gray = img if img.ndim == 2 else img.mean(axis=2)
+    h, width = gray.shape[:2]
+    w = width // BITS
+    bits = [gray[h // 8 : 3 * h // 8, b * w + w // 4 : (b + 1) * w - w // 4].mean() > 145 for b in range(BITS)]
+    return sum(1 << b for b, on in enumerate(bits) if on)
+
+
+def write_video(
+    path: Path,
+    pts_s: list[float] | np.ndarray,
+    *,
+    width: int = 192,
+    height: int = 96,
+    codec: str = "libx264",
+    frames: list[np.ndarray] | None = None,
+    time_base: Fraction = Fraction(1, 1000),
+    options: dict | None = None,
+) -> Path:
+    """Encode frames (default: `index_frame(i)`) shown at the given presentation times (seconds)."""
+    container = av.open(str(path), "w", options=options or {})
+    stream = container.add_stream(codec, rate=30)
+    stream.width, stream.height, stream.pix_fmt = width, height, "yuv420p"
+    stream.time_base = time_base
+    stream.codec_context.time_base = time_base
+    if codec == "libx264":
+        stream.options = {"preset": "ultrafast", "g": "15"}
+    for i, t in enumerate(pts_s):
+        img = frames[i] if frames is not None else index_frame(i, width, height)
+        frame = av.VideoFrame.from_ndarray(img, format="rgb24")
+        frame.pts = int(round(t / time_base))
+        frame.time_base = time_base
+        for packet in stream.encode(frame):
+            container.mux(packet)
+    for packet in stream.encode():
+        container.mux(packet)
+    container.close()
+    return path
+
+
+def write_audio_only(path: Path, seconds: float = 1.0) -> Path:
+    container = av.open(str(path), "w")
+    stream = container.add_stream("aac", rate=16000)
+    n = int(16000 * seconds)
+    samples = (0.1 * np.sin(np.arange(n) / 10.0)).astype(np.float32).reshape(1, -1)
+    for start in range(0, n, 1024):
+        frame = av.AudioFrame.from_ndarray(samples[:, start : start + 1024], format="fltp", layout="mono")
+        frame.sample_rate = 16000
+        frame.pts = start
+        for packet in stream.encode(frame):
+            container.mux(packet)
+    for packet in stream.encode():
+        container.mux(packet)
+    container.close()
+    return path
