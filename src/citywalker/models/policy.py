@@ -1,0 +1,107 @@
+"""A ready-to-run policy: the encoder and the network together, for users' scripts, evaluation and deployment.
+
+    >>> import citywalker
+    >>> policy = citywalker.load_policy("model.ckpt")                         # doctest: +SKIP
+    >>> waypoints, arrival_logits = policy.predict(frames, coords)            # doctest: +SKIP
+
+`predict(frames (B, 5, 3, H, W) RGB in [0, 1], coords (B, 6, 2))` → waypoints (B, 5, 2), arrival logits (B, 1).
+coords: the 5 past positions t−4 … t (the last is (0, 0)) and the target, agent frame (x right, y forward), step
+units; waypoints t+1 … t+5 in the same frame and units. `predict_features` takes already-encoded frames
+(B, 5, D) instead — what a runtime with a rolling cache of encoded frames calls, encoding only the newest frame.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+from torch import nn
+
+from citywalker.models.checkpoint import CheckpointError, PolicyConfig, build_model, read_checkpoint
+from citywalker.models.citywalker import CONTEXT, CityWalkerModel
+from citywalker.models.encoders.base import FrameEncoder
+
+
+class Policy(nn.Module):
+    """Encoder + network, in eval mode, no gradients.
+
+    Attributes:
+        model: the `CityWalkerModel`.
+        encoder: the frozen `FrameEncoder` whose features the model was trained on.
+        encoder_key: that encoder's key (names weights + preprocessing; the feature-cache folder name).
+        config: the checkpoint's `PolicyConfig` (model size, encoder, training config, provenance).
+    """
+
+    def __init__(self, model: CityWalkerModel, encoder: FrameEncoder, config: PolicyConfig):
+        super().__init__()
+        if encoder.dim != model.encoder_dim:
+            raise ValueError(
+                f"encoder {encoder.name} gives {encoder.dim}-d features, the model takes {model.encoder_dim}"
+            )
+        self.model = model.eval()
+        self.encoder = encoder.eval()
+        self.config = config
+        for p in self.parameters():
+            p.requires_grad_(False)
+
+    @property
+    def encoder_key(self) -> str:
+        return self.config.encoder_key
+
+    @property
+    def device(self) -> torch.device:
+        return next(self.model.parameters()).device
+
+    def train(self, mode: bool = True) -> Policy:
+        """A policy stays in eval mode (dropout off); train the `CityWalkerModel` instead."""
+        return super().train(False)
+
+    @torch.no_grad()
+    def encode(self, frames: torch.Tensor) -> torch.Tensor:
+        """(B, T, 3, H, W) RGB in [0, 1] → (B, T, D) features, one encoder pass over all B·T frames."""
+        if frames.ndim != 5 or frames.shape[2] != 3:
+            raise ValueError(f"frames must be (B, T, 3, H, W), got {tuple(frames.shape)}")
+        b, t = frames.shape[:2]
+        feats = self.encoder(frames.reshape(b * t, *frames.shape[2:]).to(self.device))
+        return feats.reshape(b, t, -1)
+
+    @torch.no_grad()
+    def predict_features(self, obs_features: torch.Tensor, coords: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(B, 5, D) encoded frames t−4 … t, (B, 6, 2) coords → waypoints (B, 5, 2), arrival logits (B, 1)."""
+        dev = self.device
+        out = self.model(obs_features.to(dev, torch.float32), coords.to(dev, torch.float32))
+        return out.waypoints, out.arrival_logits
+
+    @torch.no_grad()
+    def predict(self, frames: torch.Tensor, coords: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(B, 5, 3, H, W) RGB in [0, 1], (B, 6, 2) coords → waypoints (B, 5, 2), arrival logits (B, 1)."""
+        if frames.ndim != 5 or frames.shape[1] != CONTEXT:
+            raise ValueError(f"frames must be (B, {CONTEXT}, 3, H, W), got {tuple(frames.shape)}")
+        return self.predict_features(self.encode(frames), coords)
+
+
+def load_policy(path: str | Path, device: str | torch.device = "cpu") -> Policy:
+    """Load a policy checkpoint (from `citywalker train`, `save_policy` or `citywalker import-checkpoint`).
+
+    The encoder is rebuilt from the stored name and options (and stored weights, when the checkpoint carries
+    them) and must have the key the model was trained with; otherwise a `CheckpointError` says what differs.
+    """
+    ckpt = read_checkpoint(path)
+    model = build_model(ckpt, source=str(path))
+    enc_cfg = ckpt.config.encoder
+    try:
+        encoder = enc_cfg.build()
+    except (KeyError, TypeError, ValueError, ImportError, OSError) as e:
+        raise CheckpointError(f"{path}: cannot build encoder {enc_cfg.name!r} with {enc_cfg.options}: {e}") from e
+    if ckpt.encoder_state is not None:
+        try:
+            encoder.load_state_dict(ckpt.encoder_state, strict=True)
+        except RuntimeError as e:
+            raise CheckpointError(f"{path}: stored encoder weights do not fit {enc_cfg.name!r}: {e}") from None
+    if ckpt.config.encoder_key and encoder.key != ckpt.config.encoder_key:
+        raise CheckpointError(
+            f"{path}: the model was trained on features of encoder {ckpt.config.encoder_key}, but "
+            f"{enc_cfg.name!r} with options {enc_cfg.options} now builds {encoder.key} (other weights or "
+            "preprocessing); its outputs would not be comparable"
+        )
+    return Policy(model, encoder, ckpt.config).to(device)
