@@ -1,0 +1,91 @@
+"""Ground-truth "detections" from a recorded dataset's `annotations/<clip>.jsonl` (the simulator writes them).
+
+Each pose row has one JSON object (docs/dataset-format.md): persons and traffic lights in view with pixel boxes,
+and, where the recorder knows it, `crossing` (the agent is on or at a street crossing). Every object is certain
+(score 1). Crossing is that flag when present, else "a traffic light is in view" (the paper's rule). This is the
+truth the detector-accuracy bench measures the image detectors against.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+
+import numpy as np
+
+from citywalker.evaluation.detectors.base import (
+    PERSON,
+    TRAFFIC_LIGHT,
+    Detections,
+    Detector,
+    DetectorError,
+    register_detector,
+)
+
+TIME_TOLERANCE = 1e-3  # seconds: sample times are pose-row times, written with microsecond precision
+
+
+@register_detector("annotations")
+class AnnotationLabeller(Detector):
+    name = "annotations"
+    labels = frozenset({PERSON, TRAFFIC_LIGHT})
+    limits = "ground truth from the recorder's annotations (simulator): every person and light in view, no misses"
+    needs_frames = False
+
+    def detect(self, frame: np.ndarray) -> Detections:
+        raise DetectorError("the annotations labeller reads annotations/<clip>.jsonl, not pixels: use detect_clip")
+
+    def detect_clip(self, dataset, clip_id: str, times: Sequence[float]) -> list[Detections]:
+        path = dataset.path("annotations", clip_id)
+        if not path.exists():
+            raise DetectorError(f"{path}: no annotations for clip {clip_id!r} (only recorded sim data has them)")
+        rec = dataset.record(clip_id)
+        rows = read_annotations(path)
+        row_t = np.array([r["t"] for r in rows], dtype=np.float64)
+        order = np.argsort(row_t, kind="stable")
+        row_t = row_t[order]
+        out = []
+        for t in times:
+            i = int(np.searchsorted(row_t, t))
+            best = min((j for j in (i - 1, i) if 0 <= j < len(row_t)), key=lambda j: abs(row_t[j] - t), default=None)
+            if best is None or abs(row_t[best] - t) > TIME_TOLERANCE:
+                raise DetectorError(f"{path}: no annotation row at t = {t:.6f} s")
+            out.append(to_detections(rows[order[best]], rec.width, rec.height, f"{path} t={t:.3f}"))
+        return out
+
+
+def read_annotations(path) -> list[dict]:
+    rows = []
+    for lineno, line in enumerate(path.read_text().splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            row = json.loads(line)
+            float(row["t"])
+        except (json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
+            raise DetectorError(f"{path}:{lineno}: not an annotation row with a time `t`: {e}") from e
+        rows.append(row)
+    return rows
+
+
+def _boxes(items: list, where: str) -> np.ndarray:
+    boxes = [it["box"] for it in items if it.get("box") is not None]
+    arr = np.asarray(boxes, dtype=np.float64).reshape(-1, 4) if boxes else np.zeros((0, 4))
+    if len(arr) and not np.all(arr[:, 2:] >= arr[:, :2]):
+        raise DetectorError(f"{where}: boxes must be [x0, y0, x1, y1] with x1 ≥ x0 and y1 ≥ y0")
+    return arr
+
+
+def to_detections(row: dict, width: int, height: int, where: str = "annotation") -> Detections:
+    persons = _boxes(row.get("persons") or [], where)
+    lights = _boxes(row.get("lights") or [], where)
+    crossing = row.get("crossing")
+    return Detections(
+        width,
+        height,
+        persons,
+        np.ones(len(persons)),
+        lights,
+        np.ones(len(lights)),
+        crossing=None if crossing is None else bool(crossing),
+    )
