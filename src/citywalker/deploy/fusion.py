@@ -1,0 +1,280 @@
+"""Where the robot is: position (metres east, north) and heading from GPS, odometry, or a Kalman fusion of both.
+
+The paper names large GPS noise as its main limitation: phone fixes wander by several metres, which scrambles the
+5-step position history the policy reads. Wheel/leg/visual odometry is smooth but drifts and lives in its own
+frame. `FusedEstimator` is a small extended Kalman filter over (east, north, b), where b is the rotation from the
+odometry frame to the world (world heading = odometry heading + b):
+- predict: each odometry displacement, rotated by b into the world, moves the position; the noise grows with the
+  distance travelled (odometry scale error) and b takes a small random walk (odometry heading drift);
+- update: a GPS fix corrects (east, north) with σ from its reported accuracy, after a χ² gate that rejects jumps
+  (multipath); when the jump persists for several fixes the filter re-anchors at the fix, so a real
+  relocation (wheel slip, a kidnapped robot) is not ignored forever;
+- update: a compass reading corrects b.
+Between fixes the position follows odometry, so the short-term history the policy sees is as smooth as odometry
+while the long-term position is anchored by GPS.
+
+Angles: headings are radians measured from north (world +y) towards east (+x), i.e. the agent-frame convention
+(clockwise seen from above); the compass uses the same. Odometry poses are (x, y, heading) in the odometry's own
+frame with the same conventions.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from citywalker.geometry import GeoReference, heading_from_east_north, wrap_angle
+
+
+@dataclass(frozen=True)
+class Pose:
+    """The robot's estimated pose at time `t` (seconds; the newest measurement it rests on — the watchdog's
+    position age): metres (east, north) in the route's local frame and heading (radians from north towards
+    east)."""
+
+    t: float
+    east: float
+    north: float
+    heading: float
+
+    @property
+    def xy(self) -> np.ndarray:
+        return np.array([self.east, self.north])
+
+
+class GpsFixLike(Protocol):
+    """Any fix with `t` (seconds), `lat`, `lon` (degrees) and `accuracy` (metres, 95 % radius, or None)."""
+
+    t: float
+    lat: float
+    lon: float
+    accuracy: float | None
+
+
+@dataclass(frozen=True)
+class Sensors:
+    """One reading of the position sensors at time `t` (seconds, the robot's clock); any part may be missing.
+
+    Attributes:
+        gps: the latest fix (may be older than `t`; the estimator uses each fix once).
+        odometry: (x, y, heading) metres / radians in the odometry frame.
+        compass: radians from north towards east.
+    """
+
+    t: float
+    gps: GpsFixLike | None = None
+    odometry: tuple[float, float, float] | None = None
+    compass: float | None = None
+
+
+def fix_sigma(fix: GpsFixLike, accuracy_to_sigma: float, default_sigma: float, floor: float) -> float:
+    """Per-axis standard deviation (m) of a fix: its reported accuracy × `accuracy_to_sigma`, else the default."""
+    acc = fix.accuracy
+    if acc is None or not math.isfinite(acc) or acc <= 0:
+        return default_sigma
+    return max(floor, acc * accuracy_to_sigma)
+
+
+class Estimator(Protocol):
+    """Turns sensor readings into poses; returns None until it can place the robot (e.g. before a first fix)."""
+
+    def update(self, sensors: Sensors) -> Pose | None: ...
+
+
+class _NewFixes:
+    """Passes each GPS fix on once, in time order."""
+
+    def __init__(self) -> None:
+        self.last_t = -math.inf
+
+    def take(self, fix: GpsFixLike | None) -> GpsFixLike | None:
+        if fix is None or fix.t <= self.last_t:
+            return None
+        self.last_t = fix.t
+        return fix
+
+
+class GpsEstimator:
+    """Raw GPS: the latest fix as the position, dated at the fix's time; heading from the compass, else from the
+    last fixes ≥ 1 m apart (the reference's way)."""
+
+    def __init__(self, geo: GeoReference, min_track: float = 1.0):
+        self.geo, self.min_track = geo, min_track
+        self.fixes = _NewFixes()
+        self.xy: np.ndarray | None = None
+        self.fix_t = 0.0
+        self.track_from: np.ndarray | None = None
+        self.heading = 0.0
+
+    def update(self, sensors: Sensors) -> Pose | None:
+        fix = self.fixes.take(sensors.gps)
+        if fix is not None:
+            self.xy, self.fix_t = self.geo.to_local(fix.lat, fix.lon), float(fix.t)
+            if self.track_from is None:
+                self.track_from = self.xy
+            elif np.linalg.norm(self.xy - self.track_from) >= self.min_track:
+                self.heading = heading_from_east_north(*(self.xy - self.track_from))
+                self.track_from = self.xy
+        if self.xy is None:
+            return None
+        heading = sensors.compass if sensors.compass is not None else self.heading
+        return Pose(self.fix_t, float(self.xy[0]), float(self.xy[1]), float(heading))
+
+
+class OdometryEstimator:
+    """Dead reckoning: odometry placed in the world once, at the first GPS fix (and compass, when present)."""
+
+    def __init__(self, geo: GeoReference):
+        self.geo = geo
+        self.origin: np.ndarray | None = None  # world xy of the odometry pose at initialisation
+        self.odo0: np.ndarray | None = None
+        self.b = 0.0
+
+    def update(self, sensors: Sensors) -> Pose | None:
+        if sensors.odometry is None:
+            raise ValueError("OdometryEstimator: the robot gives no odometry; use the 'gps' estimator")
+        ox, oy, oh = sensors.odometry
+        if self.origin is None:
+            if sensors.gps is None:
+                return None
+            self.origin = self.geo.to_local(sensors.gps.lat, sensors.gps.lon)
+            self.odo0 = np.array([ox, oy])
+            self.b = wrap_angle(sensors.compass - oh) if sensors.compass is not None else 0.0
+        d = _rotate(np.array([ox, oy]) - self.odo0, self.b)
+        xy = self.origin + d
+        return Pose(sensors.t, float(xy[0]), float(xy[1]), float(wrap_angle(oh + self.b)))
+
+
+def _rotate(d: np.ndarray, b: float) -> np.ndarray:
+    """Odometry-frame displacement → world, for a frame whose +y points at world heading b."""
+    c, s = math.cos(b), math.sin(b)
+    return np.array([d[0] * c + d[1] * s, -d[0] * s + d[1] * c])
+
+
+@dataclass(frozen=True)
+class FusionConfig:
+    """Attributes:
+    odometry_noise: fraction of the distance travelled, per-axis σ of the odometry position error.
+    odometry_floor: metres, per-axis σ added every prediction (slip while turning on the spot).
+    bias_drift: radians per √second, random walk of the odometry-to-world rotation.
+    accuracy_to_sigma: a fix's accuracy (95 % radius, W3C) × this = per-axis σ; 1 / 2.45 for 2-D Gaussian.
+    default_gps_sigma: metres, σ of a fix that reports no accuracy.
+    gps_floor: metres, the smallest σ a fix is trusted with.
+    compass_sigma: radians, σ of a compass reading.
+    gate: χ² threshold (2 degrees of freedom) above which a fix is treated as an outlier.
+    max_rejections: consecutive outliers after which a fix is accepted anyway.
+    """
+
+    odometry_noise: float = 0.03
+    odometry_floor: float = 0.01
+    bias_drift: float = 0.01
+    accuracy_to_sigma: float = 1 / 2.45
+    default_gps_sigma: float = 5.0
+    gps_floor: float = 0.5
+    compass_sigma: float = math.radians(10.0)
+    gate: float = 13.8
+    max_rejections: int = 5
+
+
+class FusedEstimator:
+    """Extended Kalman filter over s = (east, north, b): odometry predicts, GPS and compass correct."""
+
+    def __init__(self, geo: GeoReference, config: FusionConfig | None = None):
+        self.geo = geo
+        self.config = config or FusionConfig()
+        self.fixes = _NewFixes()
+        self.s: np.ndarray | None = None
+        self.P = np.zeros((3, 3))
+        self.last_odo: np.ndarray | None = None
+        self.last_t: float | None = None
+        self.rejections = 0
+        self.outliers = 0
+
+    def update(self, sensors: Sensors) -> Pose | None:
+        if sensors.odometry is None:
+            raise ValueError("FusedEstimator: the robot gives no odometry; use the 'gps' estimator")
+        c = self.config
+        odo = np.asarray(sensors.odometry, dtype=np.float64)
+        fix = self.fixes.take(sensors.gps)
+        if self.s is None:
+            if fix is None:
+                return None
+            sigma = fix_sigma(fix, c.accuracy_to_sigma, c.default_gps_sigma, c.gps_floor)
+            if sensors.compass is not None:
+                b, pb = wrap_angle(sensors.compass - odo[2]), c.compass_sigma**2
+            else:
+                b, pb = 0.0, math.pi**2
+            self.s = np.array([*self.geo.to_local(fix.lat, fix.lon), b])
+            self.P = np.diag([sigma**2, sigma**2, pb])
+            self.last_odo, self.last_t = odo, sensors.t
+            return self.pose(sensors.t, odo[2])
+        self._predict(odo, sensors.t)
+        if fix is not None:
+            self._gps(fix)
+        if sensors.compass is not None:
+            self._compass(sensors.compass, odo[2])
+        return self.pose(sensors.t, odo[2])
+
+    def pose(self, t: float, odo_heading: float) -> Pose:
+        return Pose(t, float(self.s[0]), float(self.s[1]), float(wrap_angle(odo_heading + self.s[2])))
+
+    def _predict(self, odo: np.ndarray, t: float) -> None:
+        c = self.config
+        d = _rotate(odo[:2] - self.last_odo[:2], self.s[2])
+        dist = float(np.hypot(*(odo[:2] - self.last_odo[:2])))
+        dt = max(0.0, t - self.last_t)
+        self.last_odo, self.last_t = odo, t
+        self.s[:2] += d
+        F = np.eye(3)
+        F[0, 2], F[1, 2] = d[1], -d[0]  # ∂(rotated d)/∂b
+        q_pos = (c.odometry_noise * dist) ** 2 + c.odometry_floor**2
+        Q = np.diag([q_pos, q_pos, c.bias_drift**2 * dt])
+        self.P = F @ self.P @ F.T + Q
+
+    def _gps(self, fix: GpsFixLike) -> None:
+        c = self.config
+        sigma = fix_sigma(fix, c.accuracy_to_sigma, c.default_gps_sigma, c.gps_floor)
+        z = self.geo.to_local(fix.lat, fix.lon)
+        H = np.zeros((2, 3))
+        H[0, 0] = H[1, 1] = 1.0
+        y = z - self.s[:2]
+        S = self.P[:2, :2] + np.eye(2) * sigma**2
+        nis = float(y @ np.linalg.solve(S, y))
+        if nis > c.gate:
+            self.outliers += 1
+            if self.rejections < c.max_rejections:
+                self.rejections += 1
+                return
+            # the jump persists: the robot really is elsewhere (e.g. odometry slipped) — re-anchor at the fix
+            self.rejections = 0
+            self.s[:2] = z
+            self.P[:2, :] = 0.0
+            self.P[:, :2] = 0.0
+            self.P[0, 0] = self.P[1, 1] = sigma**2
+            return
+        self.rejections = 0
+        K = self.P @ H.T @ np.linalg.inv(S)
+        self.s = self.s + K @ y
+        self.s[2] = wrap_angle(self.s[2])
+        self.P = (np.eye(3) - K @ H) @ self.P
+
+    def _compass(self, compass: float, odo_heading: float) -> None:
+        y = wrap_angle(compass - odo_heading - self.s[2])
+        S = self.P[2, 2] + self.config.compass_sigma**2
+        K = self.P[:, 2] / S
+        self.s = self.s + K * y
+        self.s[2] = wrap_angle(self.s[2])
+        self.P = self.P - np.outer(K, self.P[2, :])
+
+
+ESTIMATORS = {"gps": GpsEstimator, "odometry": OdometryEstimator, "fused": FusedEstimator}
+
+
+def build_estimator(name: str, geo: GeoReference, **kwargs) -> Estimator:
+    """`gps` | `odometry` | `fused` → an estimator around `geo`."""
+    if name not in ESTIMATORS:
+        raise KeyError(f"unknown position source {name!r}; known: {sorted(ESTIMATORS)}")
+    return ESTIMATORS[name](geo, **kwargs)

@@ -1,0 +1,229 @@
+"""The runtime policy: from (camera frame, pose, current sub-goal) to metric waypoints and an arrival probability.
+
+`Navigator` wraps a loaded `Policy`. Each call encodes only the newest frame and keeps a time-stamped cache of
+encoded frames and of positions covering the model's context (5 observations at the label rate, 1 Hz by default:
+t−4 s … t). For each context slot it takes the cached frame nearest in time and the position interpolated at that
+time (before enough history exists, the oldest entry stands in — the robot "was standing still"). Positions and
+the target are expressed in the current agent frame (x right, y forward) and divided by the robot's own step
+length (metres it covers per label step) — the model's step units — and the predicted waypoints are multiplied
+back, so they come out in metres.
+
+Inputs are checked every call: frame shape / dtype / range, finite poses, time order, and the age of the pose
+relative to the frame; bad input raises `NavigatorInputError` (stale pose: `StaleInputError`) instead of
+producing silent garbage.
+
+`StraightPlanner` has the same interface and walks straight at the sub-goal: the closed-loop baseline.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+import torch
+
+from citywalker.deploy.fusion import Pose
+from citywalker.geometry import from_agent_frame, to_agent_frame
+from citywalker.models.citywalker import CONTEXT, HORIZON
+
+
+class NavigatorInputError(ValueError):
+    """Input the navigator refuses (wrong shape, NaN, time going backwards)."""
+
+
+class StaleInputError(NavigatorInputError):
+    """A pose too old (or from the future) relative to the frame it should go with."""
+
+
+@dataclass(frozen=True)
+class Plan:
+    """One prediction.
+
+    Attributes:
+        t: seconds, the frame time it was made for.
+        pose: the pose it was made from (its agent frame is the waypoints' frame).
+        waypoints: (5, 2) metres in the agent frame at `pose` (x right, y forward), one label step apart.
+        arrival_prob: probability that the sub-goal is reached, or None when the planner has no arrival head.
+    """
+
+    t: float
+    pose: Pose
+    waypoints: np.ndarray
+    arrival_prob: float | None
+
+    def world(self) -> np.ndarray:
+        """(5, 2) waypoints in local metres (east, north)."""
+        return from_agent_frame(self.waypoints, self.pose.xy, self.pose.heading)
+
+
+class Planner(Protocol):
+    def reset(self) -> None: ...
+
+    def plan(self, t: float, frame: np.ndarray, pose: Pose, goal: np.ndarray) -> Plan: ...
+
+
+def check_frame(frame: np.ndarray) -> None:
+    """A frame must be (H, W, 3) RGB, uint8 or float in [0, 1], finite."""
+    if not isinstance(frame, np.ndarray):
+        raise NavigatorInputError(f"frame must be a numpy array (H, W, 3), got {type(frame).__name__}")
+    if frame.ndim != 3 or frame.shape[2] != 3 or min(frame.shape[:2]) < 8:
+        raise NavigatorInputError(f"frame must be (H, W, 3) RGB with H, W ≥ 8, got shape {frame.shape}")
+    if frame.dtype != np.uint8:
+        if not np.issubdtype(frame.dtype, np.floating):
+            raise NavigatorInputError(f"frame must be uint8 or float in [0, 1], got dtype {frame.dtype}")
+        if not np.all(np.isfinite(frame)) or frame.min() < 0.0 or frame.max() > 1.0:
+            raise NavigatorInputError("float frame must be finite and in [0, 1]")
+
+
+def check_pose_goal(t: float, pose: Pose, goal: np.ndarray, max_age: float) -> np.ndarray:
+    """Validate the frame time, the pose (finite, not older than `max_age` s, not after `t`) and the goal (2,)."""
+    if not math.isfinite(t):
+        raise NavigatorInputError(f"frame time must be finite, got {t}")
+    if not all(math.isfinite(v) for v in (pose.t, pose.east, pose.north, pose.heading)):
+        raise NavigatorInputError(f"pose must be finite, got {pose}")
+    if pose.t > t + 1e-6:
+        raise StaleInputError(f"pose at t={pose.t:.3f} s is newer than the frame at t={t:.3f} s (clocks differ?)")
+    if t - pose.t > max_age:
+        raise StaleInputError(f"pose is {t - pose.t:.2f} s older than the frame (limit {max_age:g} s)")
+    g = np.asarray(goal, dtype=np.float64)
+    if g.shape != (2,) or not np.all(np.isfinite(g)):
+        raise NavigatorInputError(f"goal must be 2 finite metres (east, north), got {goal!r}")
+    return g
+
+
+class _TimeOrder:
+    """Refuses times that do not increase."""
+
+    def __init__(self, what: str):
+        self.what, self.last = what, -math.inf
+
+    def check(self, t: float) -> None:
+        if t <= self.last:
+            raise NavigatorInputError(f"{self.what} time {t:.3f} s is not after the previous one ({self.last:.3f} s)")
+        self.last = t
+
+
+class Navigator:
+    """The CityWalker policy at run time (see the module docstring).
+
+    Args:
+        policy: a loaded `citywalker.models.policy.Policy` (`.encoder`, `.predict_features`).
+        step_length: metres the robot covers per label step (its speed × 1 / rate_hz).
+        rate_hz: the model's label rate (context and predictions are spaced 1 / rate_hz s).
+        max_pose_age: seconds a pose may lag the frame (phone GPS: one fix a second, some dropped).
+        max_target_steps: targets farther than this (step units) are pulled in along their direction — training
+            targets lie at most 50 steps ahead; None keeps them as they are.
+    """
+
+    def __init__(
+        self,
+        policy,
+        step_length: float,
+        rate_hz: float = 1.0,
+        max_pose_age: float = 3.0,
+        max_target_steps: float | None = 50.0,
+    ):
+        if not step_length > 0 or not rate_hz > 0:
+            raise ValueError(f"step_length and rate_hz must be positive, got {step_length}, {rate_hz}")
+        self.policy = policy
+        self.step_length = float(step_length)
+        self.rate_hz = float(rate_hz)
+        self.max_pose_age = float(max_pose_age)
+        self.max_target_steps = max_target_steps
+        self.span = (CONTEXT - 1) / self.rate_hz
+        self.reset()
+
+    @classmethod
+    def from_checkpoint(cls, path: str | Path, step_length: float, device: str = "cpu", **kwargs) -> Navigator:
+        from citywalker.models.policy import load_policy
+
+        return cls(load_policy(path, device=device), step_length, **kwargs)
+
+    def reset(self) -> None:
+        """Forget the history (a new route or a relocated robot)."""
+        self.features: deque[tuple[float, torch.Tensor]] = deque()
+        self.positions: deque[tuple[float, np.ndarray]] = deque()
+        self._frames = _TimeOrder("frame")
+        self._last_pose_t = -math.inf
+
+    def _encode(self, frame: np.ndarray) -> torch.Tensor:
+        x = torch.from_numpy(np.ascontiguousarray(frame)).permute(2, 0, 1).unsqueeze(0)
+        x = x.float() / 255.0 if frame.dtype == np.uint8 else x.float()
+        return self.policy.encoder(x.to(self.policy.device))[0]
+
+    def _prune(self, buf: deque, t: float) -> None:
+        # keep the newest entry at or before the oldest slot time, so interpolation there stays possible
+        while len(buf) > 1 and buf[1][0] <= t - self.span:
+            buf.popleft()
+
+    def slot_times(self, t: float) -> np.ndarray:
+        """(5,) the context times t−4/rate … t."""
+        return t - np.arange(CONTEXT - 1, -1, -1) / self.rate_hz
+
+    def _slot_features(self, times: np.ndarray) -> torch.Tensor:
+        ft = np.array([ti for ti, _ in self.features])
+        idx = [int(np.argmin(np.abs(ft - ti))) for ti in times]
+        return torch.stack([self.features[i][1] for i in idx])
+
+    def _slot_positions(self, times: np.ndarray) -> np.ndarray:
+        pt = np.array([ti for ti, _ in self.positions])
+        pxy = np.stack([p for _, p in self.positions])
+        return np.stack([np.interp(times, pt, pxy[:, 0]), np.interp(times, pt, pxy[:, 1])], axis=1)
+
+    def coords(self, t: float, pose: Pose, goal: np.ndarray) -> np.ndarray:
+        """(6, 2) model input: positions at the slot times and the target, agent frame at `pose`, step units."""
+        past = self._slot_positions(self.slot_times(t))
+        past[-1] = pose.xy
+        pts = to_agent_frame(np.vstack([past, goal[None]]), pose.xy, pose.heading) / self.step_length
+        if self.max_target_steps is not None:
+            r = float(np.linalg.norm(pts[-1]))
+            if r > self.max_target_steps:
+                pts[-1] *= self.max_target_steps / r
+        return pts
+
+    @torch.no_grad()
+    def plan(self, t: float, frame: np.ndarray, pose: Pose, goal: np.ndarray) -> Plan:
+        """Frame (H, W, 3) RGB taken at `t` s, pose (metres east/north, heading) at `pose.t` ≤ t, sub-goal (2,)
+        metres east/north → `Plan` (waypoints in metres, agent frame at `pose`)."""
+        check_frame(frame)
+        g = check_pose_goal(t, pose, goal, self.max_pose_age)
+        if pose.t < self._last_pose_t:
+            raise NavigatorInputError(f"pose time {pose.t:.3f} s goes back (previous {self._last_pose_t:.3f} s)")
+        self._frames.check(t)
+        self.features.append((t, self._encode(frame)))
+        if pose.t > self._last_pose_t:
+            self.positions.append((pose.t, pose.xy))
+            self._last_pose_t = pose.t
+        self._prune(self.features, t)
+        self._prune(self.positions, t)
+        obs = self._slot_features(self.slot_times(t)).unsqueeze(0)
+        coords = torch.as_tensor(self.coords(t, pose, g), dtype=torch.float32).unsqueeze(0)
+        wp, logit = self.policy.predict_features(obs, coords)
+        waypoints = wp[0].double().cpu().numpy() * self.step_length
+        return Plan(t, pose, waypoints, float(torch.sigmoid(logit[0, 0])))
+
+
+class StraightPlanner:
+    """Baseline: waypoints on the straight line to the sub-goal, one step length apart; no arrival head."""
+
+    def __init__(self, step_length: float, max_pose_age: float = 3.0):
+        self.step_length = float(step_length)
+        self.max_pose_age = max_pose_age
+        self.reset()
+
+    def reset(self) -> None:
+        self._frames = _TimeOrder("frame")
+
+    def plan(self, t: float, frame: np.ndarray, pose: Pose, goal: np.ndarray) -> Plan:
+        check_frame(frame)
+        g = check_pose_goal(t, pose, goal, self.max_pose_age)
+        self._frames.check(t)
+        rel = to_agent_frame(g, pose.xy, pose.heading)
+        d = float(np.linalg.norm(rel))
+        steps = np.minimum(np.arange(1, HORIZON + 1) * self.step_length, d)
+        unit = rel / d if d > 1e-9 else np.array([0.0, 1.0])
+        return Plan(t, pose, steps[:, None] * unit[None], None)

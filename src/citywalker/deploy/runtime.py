@@ -1,0 +1,95 @@
+"""One control step of the live loop: read the robot → estimate the pose → (re)plan → advance the route →
+control → command. The same loop drives a real robot and the simulator.
+
+The planner may run slower than the controller (`plan_hz`): between plans the latest waypoints are carried over
+into the robot's current agent frame, and the controller's frame timeout applies to the age of the frame the plan
+was made from. Bad or stale input never crashes the loop: the robot is stopped and the step says why.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from citywalker.deploy.controller import Command, Controller
+from citywalker.deploy.fusion import Estimator, Pose
+from citywalker.deploy.navigator import NavigatorInputError, Plan, Planner
+from citywalker.deploy.robot import Robot
+from citywalker.deploy.route import RouteTracker
+from citywalker.geometry import to_agent_frame
+
+
+@dataclass(frozen=True)
+class Step:
+    """What one control step did: the pose, the plan in use (new or carried over), the command and the
+    sub-goal index after the step. `status` is the command's status, `no_position` before a first fix, or
+    `bad_input: …` when the planner refused its input."""
+
+    t: float
+    pose: Pose | None
+    plan: Plan | None
+    new_plan: bool
+    command: Command
+    goal_index: int
+    status: str
+
+
+class Runtime:
+    """Wires a robot, a pose estimator, a planner, a route tracker and a controller."""
+
+    def __init__(
+        self,
+        robot: Robot,
+        planner: Planner,
+        estimator: Estimator,
+        tracker: RouteTracker,
+        controller: Controller | None = None,
+        plan_hz: float | None = None,
+    ):
+        self.robot, self.planner, self.estimator, self.tracker = robot, planner, estimator, tracker
+        self.controller = controller or Controller()
+        self.plan_period = 0.0 if not plan_hz else 1.0 / plan_hz
+        self.plan: Plan | None = None
+        self._replan = True
+
+    def _due(self, t: float) -> bool:
+        return self._replan or self.plan is None or t - self.plan.t >= self.plan_period - 1e-9
+
+    def step(self) -> Step:
+        reading = self.robot.read()
+        pose = self.estimator.update(reading.sensors)
+        if pose is None:
+            self.robot.command(0.0, 0.0)
+            stop = Command(0.0, 0.0, "no_position")
+            return Step(reading.t, None, None, False, stop, self.tracker.index, "no_position")
+        new_plan, status = False, None
+        if not self.tracker.done and self._due(reading.frame_t):
+            try:
+                self.plan = self.planner.plan(reading.frame_t, reading.frame, pose, self.tracker.goal)
+                new_plan, self._replan = True, False
+            except NavigatorInputError as e:
+                status = f"bad_input: {e}"
+        before = self.tracker.index
+        self.tracker.update(pose.xy, self.plan.arrival_prob if new_plan else None)
+        if self.tracker.index != before:
+            self._replan = True  # the plan aimed at the old sub-goal (still close by): re-plan next step
+        if status is not None:
+            command = Command(0.0, 0.0, "bad_input")
+        else:
+            waypoints = None if self.plan is None else carried_waypoints(self.plan, pose)
+            command = self.controller.command(
+                waypoints,
+                now=reading.t,
+                frame_time=None if self.plan is None else self.plan.t,
+                position_time=pose.t,
+                arrived=self.tracker.done,
+            )
+            status = command.status
+        self.robot.command(command.v, command.omega)
+        return Step(reading.t, pose, self.plan, new_plan, command, self.tracker.index, status)
+
+
+def carried_waypoints(plan: Plan, pose: Pose) -> np.ndarray:
+    """(5, 2) a plan's waypoints seen from a later pose (agent frame at `pose`, metres)."""
+    return to_agent_frame(plan.world(), pose.xy, pose.heading)

@@ -1,0 +1,108 @@
+"""The Kalman fusion against ground truth, with the simulator's phone-GPS noise model (white noise + a drifting
+Gauss–Markov bias, 1 Hz, dropouts) and a drifting, mis-scaled odometry."""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from citywalker.deploy.fusion import FusedEstimator, GpsEstimator, OdometryEstimator, Sensors, build_estimator
+from citywalker.geometry import GeoReference, wrap_angle
+
+GEO = GeoReference(40.7306, -73.9866)
+
+
+@dataclass
+class Fix:
+    t: float
+    lat: float
+    lon: float
+    accuracy: float | None
+
+
+def walk(seconds=300.0, dt=0.1, seed=0, sigma=2.5, bias_sigma=2.0, bias_tau=60.0, dropout=0.05):
+    """Truth, odometry, GPS fixes and compass readings of a 1 m/s walk with turns."""
+    rng = np.random.default_rng(seed)
+    n = int(seconds / dt)
+    h = 0.7 + np.cumsum(0.25 * np.sin(np.arange(n) * dt / 9.0) * dt)
+    xy = np.cumsum(np.stack([np.sin(h), np.cos(h)], 1) * 1.0 * dt, axis=0)
+    # odometry in its own frame (starts at 0, heading 0): 3 % long, heading drifting 0.3°/s
+    oh = h - h[0] + np.arange(n) * dt * math.radians(0.3)
+    step = np.r_[0.0, np.linalg.norm(np.diff(xy, axis=0), axis=1)] * 1.03
+    oxy = np.cumsum(np.stack([np.sin(oh), np.cos(oh)], 1) * step[:, None], axis=0)
+    fixes, bias, fix = [], np.zeros(2), None
+    a = math.exp(-1.0 / bias_tau)
+    for i in range(n):
+        if i % 10 == 0:
+            bias = a * bias + rng.normal(0, bias_sigma * math.sqrt(1 - a * a), 2)
+            if rng.random() >= dropout or fix is None:
+                z = xy[i] + bias + rng.normal(0, sigma, 2)
+                lat, lon = GEO.to_latlon(z)
+                fix = Fix(i * dt, lat, lon, 2.45 * math.hypot(sigma, bias_sigma) / math.sqrt(2))
+        fixes.append(fix)
+    compass = wrap_angle(h + rng.normal(0, math.radians(8), n))
+    return xy, h, oxy, oh, fixes, compass
+
+
+def run(estimator, data, dt=0.1):
+    xy, h, oxy, oh, fixes, compass = data
+    out = []
+    for i in range(len(xy)):
+        p = estimator.update(Sensors(i * dt, fixes[i], (oxy[i, 0], oxy[i, 1], oh[i]), float(compass[i])))
+        out.append([p.east, p.north, p.heading])
+    return np.array(out)
+
+
+def errors(est, xy, lag=40):
+    """RMSE of positions, and of the 4-s displacements (what the policy's history sees), metres."""
+    abs_err = np.linalg.norm(est[:, :2] - xy, axis=1)
+    rel = (est[lag:, :2] - est[:-lag, :2]) - (xy[lag:] - xy[:-lag])
+    return math.sqrt((abs_err**2).mean()), math.sqrt((np.linalg.norm(rel, axis=1) ** 2).mean())
+
+
+def test_fusion_beats_raw_gps_with_the_sim_noise_model():
+    data = walk()
+    xy, h = data[0], data[1]
+    gps_abs, gps_rel = errors(run(GpsEstimator(GEO), data), xy)
+    fused = run(FusedEstimator(GEO), data)
+    fus_abs, fus_rel = errors(fused, xy)
+    odo_abs, _ = errors(run(OdometryEstimator(GEO), data), xy)
+    # raw GPS wanders by metres; the fused history is nearly as smooth as odometry and stays anchored
+    assert gps_abs > 3.0 and gps_rel > 3.0
+    assert fus_abs < 0.75 * gps_abs
+    assert fus_rel < 0.25 * gps_rel
+    assert fus_abs < odo_abs  # odometry alone drifts away over 300 m
+    heading_err = np.abs(wrap_angle(fused[:, 2] - h))
+    assert np.degrees(heading_err[100:]).mean() < 5.0
+
+
+def test_a_gps_jump_is_gated_then_accepted_if_it_persists():
+    est = FusedEstimator(GEO)
+    at = lambda e, n: GEO.to_latlon(np.array([e, n]))  # noqa: E731
+    est.update(Sensors(0.0, Fix(0.0, *at(0, 0), 4.0), (0.0, 0.0, 0.0), 0.0))
+    for i in range(1, 6):  # standing still, consistent fixes
+        est.update(Sensors(float(i), Fix(float(i), *at(0, 0), 4.0), (0.0, 0.0, 0.0), 0.0))
+    p = est.update(Sensors(6.0, Fix(6.0, *at(40, 0), 4.0), (0.0, 0.0, 0.0), 0.0))
+    assert abs(p.east) < 0.5 and est.outliers == 1  # a 40 m multipath jump is refused
+    for i in range(7, 7 + est.config.max_rejections + 1):
+        p = est.update(Sensors(float(i), Fix(float(i), *at(40, 0), 4.0), (0.0, 0.0, 0.0), 0.0))
+    assert p.east > 20.0  # it persists: the robot really is elsewhere
+
+
+def test_estimators_wait_for_a_first_fix_and_name_missing_odometry():
+    est = build_estimator("fused", GEO)
+    assert est.update(Sensors(0.0, None, (0.0, 0.0, 0.0), None)) is None
+    with pytest.raises(ValueError, match="no odometry"):
+        est.update(Sensors(1.0, None, None, None))
+    with pytest.raises(KeyError, match="known"):
+        build_estimator("lidar", GEO)
+
+
+def test_gps_estimator_heading_from_track_and_fix_time():
+    est = GpsEstimator(GEO)
+    at = lambda e, n: GEO.to_latlon(np.array([e, n]))  # noqa: E731
+    est.update(Sensors(0.0, Fix(0.0, *at(0, 0), None), None, None))
+    p = est.update(Sensors(1.5, Fix(1.0, *at(1.0, 1.0), None), None, None))
+    assert p.heading == pytest.approx(math.pi / 4)  # north-east
+    assert p.t == 1.0  # dated at the fix, so the watchdog sees its age
