@@ -132,6 +132,37 @@ def estimate_up(poses: np.ndarray) -> np.ndarray:
     return up / n
 
 
+def estimate_up_from_path(poses: np.ndarray, planar_ratio: float = 0.1, flat_ratio: float = 0.3) -> np.ndarray:
+    """World-frame up direction from the plane the camera centres move in, checked by the cameras' mean up.
+
+    Why: a camera held at a constant pitch (chest mounts, phones tilted down) biases the mean camera up by that
+    pitch, but walking happens on the ground, so the centres span the ground plane. With centred positions'
+    singular values s1 ≥ s2 ≥ s3: a spread path (s2 > `planar_ratio`·s1 and s3 < `flat_ratio`·s2) gives the
+    plane normal; a nearly straight path gives the mean camera up with its component along the path removed
+    (the path is horizontal); anything else (too few poses, climbing) the mean camera up. Unit 3-vector whose
+    sign agrees with the cameras' up.
+    """
+    poses = np.asarray(poses, dtype=np.float64)
+    cam_up = estimate_up(poses)
+    centres = poses[:, :3, 3] - poses[:, :3, 3].mean(axis=0)
+    if len(centres) < 3:
+        return cam_up
+    _, s, vt = np.linalg.svd(centres, full_matrices=False)
+    if s[0] < 1e-9:
+        return cam_up
+    if s[1] > planar_ratio * s[0] and s[2] < flat_ratio * s[1]:
+        up = vt[2]
+    elif s[1] <= planar_ratio * s[0]:
+        up = cam_up - np.dot(cam_up, vt[0]) * vt[0]
+    else:
+        return cam_up
+    n = np.linalg.norm(up)
+    if n < 1e-6:
+        return cam_up
+    up = up / n
+    return up if np.dot(up, cam_up) >= 0 else -up
+
+
 def ground_basis(up: np.ndarray, forward_hint: np.ndarray) -> np.ndarray:
     """A 3×3 matrix whose rows are (east-like e1, north-like e2, up) spanning the ground plane ⟂ `up`.
 

@@ -1,0 +1,443 @@
+"""Training samples: label-rate ground tracks per segment, windows, targets and arrival labels.
+
+Per clip segment (samples never cross a segment boundary, nothing is interpolated across a gap):
+1. pick the pose rows on the label-rate grid by timestamp: grid times t0 + j / rate from the segment's first
+   row, each matched to the nearest row within `grid_tolerance` of a period; a grid time with no row splits
+   the segment into separate tracks;
+2. gravity-align the segment (`geometry.estimate_up_from_path`: the plane the camera centres move in, checked
+   by the cameras' mean up; or `geometry.estimate_up`) and project it onto the ground plane;
+3. the segment's step length = mean distance between consecutive grid steps (metres for sim and expert
+   clips, VO units for web clips); every position is divided by it;
+4. a window at step t: past positions t−4..t and future positions t+1..t+5 in the agent frame at t
+   (x right, y forward, origin at the position at t, heading = the camera's forward axis on the ground).
+
+Targets and arrival (the reference's sampling, ranges inclusive, in label steps after t):
+- with probability `arrived_prob` the sample is *arrived*: the target is the walked position k steps ahead,
+  k ∈ `arrived_steps` (5..10); otherwise k ∈ `target_steps` (11..50);
+- so `arrival = 1` means "the target lies at most `arrived_steps[1]` label steps (10 s at 1 Hz) ahead along
+  the path": the agent is about to reach it. The ground-truth waypoints are always the walked path
+  t+1..t+5, arrived or not (k ≥ 5, so the target is never inside the predicted horizon);
+- near the segment end the upper bound is cut to the steps left (`target_beyond_end="truncate"`, as the
+  reference) or such windows are skipped (`"skip"`); a window always has room for `target_steps[0]`, so both
+  labels stay drawable and the arrived share stays `arrived_prob`.
+Gaussian noise σ = `noise_std` (step units) is added to the 4 past positions t−4..t−1 (not to the current
+position, which stays (0, 0), nor to the target).
+
+History from GPS (`history_source="gps"`, expert clips with `gps/<clip>.csv`): the past positions come from
+the fixes (linear between the two fixes around a grid time, never across a gap of more than two periods),
+while the target and the waypoints come from the poses. The fixes (local metres through the dataset's
+`geo_reference`) are brought into the segment's ground frame by the 2-D rotation and translation that best fit
+them to the pose track (least squares over the segment); the history's heading is the poses' heading at t
+(`gps_heading="poses"`) or the direction of the last two fixes (`"fixes"`, the reference's way).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from citywalker.config import to_dict
+from citywalker.dataset.evalset import SCENARIOS, EvalSet, eval_set_path
+from citywalker.dataset.format import Dataset, DatasetError
+from citywalker.dataset.gps import interpolate_fixes, read_gps
+from citywalker.geometry import (
+    GeoReference,
+    estimate_up,
+    estimate_up_from_path,
+    project_to_ground,
+    to_agent_frame,
+)
+
+CONTEXT = 5  # past positions t−4..t (the model's observation window)
+HORIZON = 5  # future waypoints t+1..t+5
+MIN_GPS_SPREAD_M = 2.0  # RMS spread of a segment's fixes below which the GPS ↔ pose rotation is not fitted
+
+
+@dataclass
+class SampleConfig:
+    """How windows, targets, arrival labels and input noise are drawn (defaults: the paper's reference).
+
+    Attributes:
+        label_rate_hz: rate of the label grid; None = the dataset's `label_rate_hz` (1 Hz by default).
+        grid_tolerance: how far (fraction of a label period) a pose row may lie from a grid time.
+        stride: label steps between the current steps of consecutive windows (reference: 5).
+        arrived_prob: probability that a sample is drawn as arrived.
+        arrived_steps: inclusive range of target offsets (label steps after t) for arrived samples.
+        target_steps: inclusive range of target offsets for samples not yet arrived.
+        target_beyond_end: near a segment end, cut the offset range to the steps left (`truncate`) or skip
+            windows without room for `target_steps[1]` (`skip`).
+        noise_std: σ of the Gaussian noise on the past positions t−4..t−1, step units (training only; eval sets
+            draw it once).
+        history_source: past positions from the poses or from the clip's GPS fixes.
+        gps_heading: heading of a GPS history: the poses' heading at t or the direction of the last two fixes.
+        min_step_length: segments whose mean step is not above this (standing still) give no samples.
+        up: gravity estimate per segment: the plane the camera centres move in, checked by the cameras' mean up
+            (`path`, robust to a constant camera pitch), or the cameras' mean up alone (`camera`).
+    """
+
+    label_rate_hz: float | None = None
+    grid_tolerance: float = 0.25
+    stride: int = 5
+    arrived_prob: float = 0.3
+    arrived_steps: tuple[int, int] = (5, 10)
+    target_steps: tuple[int, int] = (11, 50)
+    target_beyond_end: Literal["truncate", "skip"] = "truncate"
+    noise_std: float = 0.1
+    history_source: Literal["poses", "gps"] = "poses"
+    gps_heading: Literal["poses", "fixes"] = "poses"
+    min_step_length: float = 1e-6
+    up: Literal["path", "camera"] = "path"
+
+    def validate(self) -> None:
+        if self.label_rate_hz is not None and self.label_rate_hz <= 0:
+            raise ValueError(f"label_rate_hz must be positive, got {self.label_rate_hz}")
+        if not 0 < self.grid_tolerance < 0.5:
+            raise ValueError(f"grid_tolerance must be in (0, 0.5), got {self.grid_tolerance}")
+        if self.stride < 1:
+            raise ValueError(f"stride must be ≥ 1, got {self.stride}")
+        if not 0 <= self.arrived_prob <= 1:
+            raise ValueError(f"arrived_prob must be in [0, 1], got {self.arrived_prob}")
+        a0, a1 = self.arrived_steps
+        b0, b1 = self.target_steps
+        if not (1 <= a0 <= a1 < b0 <= b1):
+            raise ValueError(
+                f"need 1 ≤ arrived_steps[0] ≤ arrived_steps[1] < target_steps[0] ≤ target_steps[1], "
+                f"got arrived_steps={self.arrived_steps}, target_steps={self.target_steps}"
+            )
+        if self.noise_std < 0:
+            raise ValueError(f"noise_std must be ≥ 0, got {self.noise_std}")
+
+    def __post_init__(self) -> None:
+        self.arrived_steps = tuple(self.arrived_steps)  # type: ignore[assignment]
+        self.target_steps = tuple(self.target_steps)  # type: ignore[assignment]
+        self.validate()
+
+    def min_future(self) -> int:
+        """Label steps a window needs after t."""
+        return self.target_steps[1] if self.target_beyond_end == "skip" else self.target_steps[0]
+
+
+@dataclass(frozen=True)
+class Track:
+    """One contiguous label-rate run of a clip segment. Arrays have one entry per grid step (M,).
+
+    rows: pose-row indices (= feature rows); t: source seconds; xy (M, 2) and heading: ground-plane positions
+    (segment units) and camera headings (radians from the ground +y towards +x); history_xy / history_heading:
+    what the past positions are built from (= xy / heading, or GPS, NaN where no fix); step_length: the
+    segment's mean step (metres or VO units); flags (M, 6) bool in SCENARIOS order, or None.
+    """
+
+    clip_id: str
+    segment: int
+    rows: np.ndarray
+    t: np.ndarray
+    xy: np.ndarray
+    heading: np.ndarray
+    history_xy: np.ndarray
+    history_heading: np.ndarray
+    step_length: float
+    flags: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+
+@dataclass
+class Sample:
+    """One drawn sample (agent frame at t, step units). Shapes: coords (6, 2), waypoints (5, 2), obs_rows /
+    future_rows / obs_times / future_times (5,). `target_offset` = label steps from t to the target."""
+
+    clip_id: str
+    t: float
+    coords: np.ndarray
+    waypoints: np.ndarray
+    arrival: float
+    target_offset: int
+    obs_rows: np.ndarray
+    future_rows: np.ndarray
+    obs_times: np.ndarray
+    future_times: np.ndarray
+    step_length: float
+    flags: np.ndarray | None = None
+
+
+# ---------------------------------------------------------------------------------------------- grid
+
+
+def label_grid(times: np.ndarray, rate_hz: float, tolerance: float) -> np.ndarray:
+    """Row index (or −1) for each grid time t0 + j / rate over a segment's times (N,), t0 = times[0].
+
+    A grid time takes the nearest row within `tolerance` periods; −1 marks a grid time with no such row.
+    """
+    times = np.asarray(times, dtype=np.float64)
+    if len(times) == 0:
+        return np.zeros(0, dtype=np.int64)
+    period = 1.0 / rate_hz
+    n = int(math.floor((times[-1] - times[0]) / period + tolerance)) + 1
+    grid = times[0] + np.arange(n) * period
+    after = np.searchsorted(times, grid)
+    lo = np.clip(after - 1, 0, len(times) - 1)
+    hi = np.clip(after, 0, len(times) - 1)
+    pick = np.where(np.abs(times[lo] - grid) <= np.abs(times[hi] - grid), lo, hi)
+    ok = np.abs(times[pick] - grid) <= tolerance * period + 1e-9
+    return np.where(ok, pick, -1)
+
+
+def _runs(picks: np.ndarray) -> list[np.ndarray]:
+    """Split grid picks into runs of consecutive grid steps that all have a row."""
+    out, cur = [], []
+    for p in picks:
+        if p < 0:
+            if cur:
+                out.append(np.asarray(cur))
+            cur = []
+        else:
+            cur.append(p)
+    if cur:
+        out.append(np.asarray(cur))
+    return out
+
+
+def _fit_rotation(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """2-D rotation R and translation c minimising Σ |R·src + c − dst|² (no scale, no reflection)."""
+    ms, md = src.mean(axis=0), dst.mean(axis=0)
+    a, b = src - ms, dst - md
+    ang = math.atan2(float((a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]).sum()), float((a * b).sum()))
+    c, s = math.cos(ang), math.sin(ang)
+    r = np.array([[c, -s], [s, c]])
+    return r, md - r @ ms
+
+
+# ---------------------------------------------------------------------------------------------- tracks
+
+
+def clip_tracks(dataset: Dataset, clip_id: str, config: SampleConfig) -> list[Track]:
+    """The label-rate tracks of one clip, one or more per segment."""
+    rate = config.label_rate_hz or dataset.info.label_rate_hz
+    traj = dataset.poses(clip_id)
+    segments = dataset.segments(clip_id)
+    meta = dataset.meta(clip_id)
+    flags_all = _meta_flags(meta, len(traj), dataset.path("meta", clip_id))
+    gps = _clip_gps(dataset, clip_id) if config.history_source == "gps" else None
+    tracks: list[Track] = []
+    for si, seg in enumerate(segments):
+        if seg.stop - seg.start < 2:
+            continue
+        poses = traj.poses[seg.start : seg.stop]
+        times = traj.t[seg.start : seg.stop]
+        up = estimate_up_from_path(poses) if config.up == "path" else estimate_up(poses)
+        ground = project_to_ground(poses, up)
+        runs = _runs(label_grid(times, rate, config.grid_tolerance))
+        steps = [np.linalg.norm(np.diff(ground.xy[r], axis=0), axis=1) for r in runs if len(r) > 1]
+        if not steps:
+            continue
+        step_length = float(np.concatenate(steps).mean())
+        if not step_length > config.min_step_length:
+            continue
+        hist_xy_seg, hist_head_seg = ground.xy, ground.heading
+        if gps is not None:
+            hist_xy_seg, hist_head_seg = _gps_history(gps, times, ground.xy, ground.heading, rate, config)
+        for r in runs:
+            tracks.append(
+                Track(
+                    clip_id=clip_id,
+                    segment=si,
+                    rows=r + seg.start,
+                    t=times[r],
+                    xy=ground.xy[r],
+                    heading=ground.heading[r],
+                    history_xy=hist_xy_seg[r],
+                    history_heading=hist_head_seg[r],
+                    step_length=step_length,
+                    flags=None if flags_all is None else flags_all[r + seg.start],
+                )
+            )
+    if config.gps_heading == "fixes" and config.history_source == "gps":
+        tracks = [_heading_from_fixes(tr) for tr in tracks]
+    return tracks
+
+
+def _clip_gps(dataset: Dataset, clip_id: str) -> tuple[np.ndarray, np.ndarray]:
+    path = dataset.path("gps", clip_id)
+    if not path.exists():
+        raise DatasetError(f"{path}: history_source=gps but the clip has no GPS fixes")
+    if dataset.info.geo_reference is None:
+        raise DatasetError(f"{dataset.root / 'dataset.json'}: history_source=gps needs geo_reference [lat, lon]")
+    rows = read_gps(path)
+    ref = GeoReference(*dataset.info.geo_reference)
+    return rows[:, 0], ref.to_local(rows[:, 1], rows[:, 2])
+
+
+def _gps_history(
+    gps: tuple[np.ndarray, np.ndarray],
+    times: np.ndarray,
+    xy: np.ndarray,
+    heading: np.ndarray,
+    rate: float,
+    config: SampleConfig,
+) -> tuple[np.ndarray, np.ndarray]:
+    """GPS positions at a segment's row times, in the segment's ground frame; NaN where there is no fix."""
+    en = interpolate_fixes(gps[0], gps[1], times, max_gap=2.0 / rate)
+    ok = np.isfinite(en).all(axis=1)
+    out = np.full_like(xy, np.nan)
+    if ok.sum() >= 2 and np.sqrt(((en[ok] - en[ok].mean(axis=0)) ** 2).sum(axis=1).mean()) >= MIN_GPS_SPREAD_M:
+        r, c = _fit_rotation(en[ok], xy[ok])
+        out[ok] = en[ok] @ r.T + c
+    return out, heading.copy()
+
+
+def _heading_from_fixes(tr: Track) -> Track:
+    """Heading at each step from the previous history position to the current one (poses' heading where the
+    two coincide or the previous one is missing)."""
+    d = np.diff(tr.history_xy, axis=0)
+    head = tr.heading.copy()
+    good = np.isfinite(d).all(axis=1) & (np.linalg.norm(np.nan_to_num(d), axis=1) > 1e-6)
+    head[1:][good] = np.arctan2(d[good, 0], d[good, 1])
+    return dataclasses.replace(tr, history_heading=head)
+
+
+def _meta_flags(meta: dict[str, Any], n_rows: int, path) -> np.ndarray | None:
+    """Per-row scenario flags stored in the clip's meta (`scenario_flags`: {order, rows}), in SCENARIOS order."""
+    sf = meta.get("scenario_flags")
+    if sf is None:
+        return None
+    order = list(sf.get("order", []))
+    if sorted(order) != sorted(SCENARIOS):
+        raise DatasetError(f"{path}: scenario_flags.order must name {list(SCENARIOS)}, got {order}")
+    rows = np.asarray(sf.get("rows", []), dtype=bool)
+    if rows.shape != (n_rows, len(SCENARIOS)):
+        raise DatasetError(f"{path}: scenario_flags.rows must be ({n_rows}, 6), got {rows.shape}")
+    return rows[:, [order.index(s) for s in SCENARIOS]]
+
+
+# ---------------------------------------------------------------------------------------------- index
+
+
+@dataclass
+class SampleIndex:
+    """All windows of a set of clips: `windows` (N, 2) int = (track index, current step j in that track)."""
+
+    tracks: list[Track]
+    windows: np.ndarray
+    config: SampleConfig
+    info: dict[str, Any] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.windows)
+
+    @classmethod
+    def build(
+        cls, dataset: Dataset, split: str | None, config: SampleConfig, clip_ids: list[str] | None = None
+    ) -> SampleIndex:
+        """Windows of the `ok` clips of `split` (None = all), in clip order."""
+        ids = clip_ids if clip_ids is not None else [r.id for r in dataset.records(status="ok", split=split)]
+        tracks = [tr for cid in sorted(ids) for tr in clip_tracks(dataset, cid, config)]
+        return cls.from_tracks(tracks, config, {"dataset": str(dataset.root), "split": split})
+
+    @classmethod
+    def from_tracks(cls, tracks: list[Track], config: SampleConfig, info: dict | None = None) -> SampleIndex:
+        wins = []
+        need = max(HORIZON, config.min_future())
+        for ti, tr in enumerate(tracks):
+            hist_ok = np.isfinite(tr.history_xy).all(axis=1)
+            for j in range(CONTEXT - 1, len(tr) - need, config.stride):
+                if hist_ok[j - CONTEXT + 1 : j + 1].all():
+                    wins.append((ti, j))
+        windows = np.asarray(wins, dtype=np.int64).reshape(-1, 2)
+        return cls(tracks, windows, config, dict(info or {}))
+
+    def draw(self, i: int, rng: np.random.Generator, noise: bool = True) -> Sample:
+        """Draw sample i: target offset, arrival and (if `noise`) input noise from `rng`."""
+        ti, j = (int(v) for v in self.windows[i])
+        return draw_sample(self.tracks[ti], j, rng, self.config, noise)
+
+
+def draw_sample(tr: Track, j: int, rng: np.random.Generator, config: SampleConfig, noise: bool = True) -> Sample:
+    """The sample at step j of a track. Random draws, in order: arrived?, target offset, 4×2 noise values."""
+    arrived = bool(rng.random() < config.arrived_prob)
+    lo, hi = config.arrived_steps if arrived else config.target_steps
+    hi = min(hi, len(tr) - 1 - j)
+    k = int(rng.integers(lo, hi + 1))
+    s = tr.step_length
+    past = to_agent_frame(tr.history_xy[j - CONTEXT + 1 : j + 1], tr.history_xy[j], tr.history_heading[j]) / s
+    if noise and config.noise_std > 0:
+        past[:-1] += rng.normal(0.0, config.noise_std, size=(CONTEXT - 1, 2))
+    target = to_agent_frame(tr.xy[j + k], tr.xy[j], tr.heading[j]) / s
+    future = to_agent_frame(tr.xy[j + 1 : j + 1 + HORIZON], tr.xy[j], tr.heading[j]) / s
+    return Sample(
+        clip_id=tr.clip_id,
+        t=float(tr.t[j]),
+        coords=np.concatenate([past, target[None]]).astype(np.float32),
+        waypoints=future.astype(np.float32),
+        arrival=float(arrived),
+        target_offset=k,
+        obs_rows=tr.rows[j - CONTEXT + 1 : j + 1].copy(),
+        future_rows=tr.rows[j + 1 : j + 1 + HORIZON].copy(),
+        obs_times=tr.t[j - CONTEXT + 1 : j + 1].copy(),
+        future_times=tr.t[j + 1 : j + 1 + HORIZON].copy(),
+        step_length=s,
+        flags=None if tr.flags is None else tr.flags[j].copy(),
+    )
+
+
+# ---------------------------------------------------------------------------------------------- eval sets
+
+
+def build_eval_set(dataset: Dataset, split: str, seed: int, config: SampleConfig | None = None) -> EvalSet:
+    """Draw every window of `split` once with `seed` (targets, arrival, input noise) → an EvalSet.
+
+    Same dataset, split, seed and config → identical arrays. Scenario flags are filled when every clip's meta
+    carries `scenario_flags` (expert data imported with its labels); otherwise `citywalker scenarios` adds them.
+    """
+    config = config or SampleConfig()
+    index = SampleIndex.build(dataset, split, config)
+    if len(index) == 0:
+        raise DatasetError(f"{dataset.root}: no samples in split {split!r} (clips too short or none in the split)")
+    rng = np.random.default_rng(seed)
+    samples = [index.draw(i, rng, noise=True) for i in range(len(index))]
+    have_flags = all(s.flags is not None for s in samples)
+    return EvalSet(
+        clip_ids=np.array([s.clip_id for s in samples]),
+        t=np.array([s.t for s in samples]),
+        obs_rows=np.stack([s.obs_rows for s in samples]),
+        future_rows=np.stack([s.future_rows for s in samples]),
+        obs_times=np.stack([s.obs_times for s in samples]),
+        coords=np.stack([s.coords for s in samples]),
+        waypoints=np.stack([s.waypoints for s in samples]),
+        arrival=np.array([s.arrival for s in samples], dtype=np.float32),
+        step_length=np.array([s.step_length for s in samples]),
+        flags=np.stack([s.flags for s in samples]) if have_flags else None,
+        flag_source=dataset.meta(samples[0].clip_id).get("scenario_flags", {}).get("source") if have_flags else None,
+        info={
+            "seed": seed,
+            "split": split,
+            "dataset": str(dataset.root),
+            "sample_config": to_dict(config),
+            "label_rate_hz": config.label_rate_hz or dataset.info.label_rate_hz,
+        },
+    )
+
+
+def write_eval_set(
+    dataset: Dataset, split: str, seed: int = 0, config: SampleConfig | None = None, overwrite: bool = False
+) -> tuple[Path, bool]:
+    """Build `eval/<split>.npz` once; returns (path, built). An existing set is kept when it was drawn with the
+    same seed and sample config, refused (DatasetError) when not, unless `overwrite` (which drops any scenario
+    flags stored with it)."""
+    config = config or SampleConfig()
+    path = eval_set_path(dataset.root, split)
+    if path.exists() and not overwrite:
+        old = EvalSet.load(path).info
+        if old.get("seed") == seed and old.get("sample_config") == to_dict(config):
+            return path, False
+        raise DatasetError(
+            f"{path}: drawn with seed {old.get('seed')} and another sample config; pass overwrite to redraw it "
+            "(its scenario flags are then dropped)"
+        )
+    build_eval_set(dataset, split, seed, config).save(path)
+    return path, True
