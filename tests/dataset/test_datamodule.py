@@ -65,7 +65,7 @@ def test_frame_items_decode_the_frames_at_the_pose_times(video_dataset, pyav_fra
     data = SampleDataset(ds, es, inputs="frames", future_frames=True)
     item = data[2]
     assert item["frames"].shape == (5, 3, 48, 64) and item["future_frames"].shape == (5, 3, 48, 64)
-    assert 0.0 <= item["frames"].min() and item["frames"].max() <= 1.0
+    assert item["frames"].min() >= 0.0 and item["frames"].max() <= 1.0
     # pose row k of clip a_001 is at 35 + 0.2 k s = video frame 350 + 2 k (lossless-ish: within a few levels)
     want = frames[350 + 2 * es.obs_rows[2]].transpose(0, 3, 1, 2) / 255.0
     assert np.abs(item["frames"].numpy() - want).max() < 0.05
