@@ -81,3 +81,106 @@ def fixed_ssd():
         return path
 
     return make
+
+
+# ------------------------------------------------------------------------------------ a tiny expert dataset
+
+
+def _walk(rate_hz: float, seconds: float, turn_at: float, turn_rate: float, speed: float = 1.2):
+    """Times, ground points (x, z) and headings of a walk that turns at `turn_rate` rad/s from `turn_at` on
+    for π/2 rad (positive = towards +x, right)."""
+    t = np.arange(0.0, seconds + 1e-9, 1.0 / rate_hz)
+    heading = np.clip(
+        (t - turn_at) * turn_rate, min(0.0, np.sign(turn_rate) * np.pi / 2), max(0.0, np.sign(turn_rate) * np.pi / 2)
+    )
+    heading = np.where(t < turn_at, 0.0, heading)
+    xz = np.zeros((len(t), 2))
+    for i in range(1, len(t)):
+        h = heading[i - 1]
+        xz[i] = xz[i - 1] + speed / rate_hz * np.array([np.sin(h), np.cos(h)])
+    return t, xz, heading
+
+
+def _upright(xz: np.ndarray, heading: np.ndarray) -> np.ndarray:
+    from citywalker.geometry import make_pose
+
+    r = np.zeros((len(xz), 3, 3))
+    for i, h in enumerate(heading):
+        r[i] = np.stack([[np.cos(h), 0, -np.sin(h)], [0, 1, 0], [np.sin(h), 0, np.cos(h)]], axis=1)
+    return make_pose(r, np.stack([xz[:, 0], np.zeros(len(xz)), xz[:, 1]], axis=1))
+
+
+def _frame(k: int, w: int = 80, h: int = 60) -> np.ndarray:
+    """A small RGB picture that changes with k (so encoded features differ from frame to frame)."""
+    yy, xx = np.mgrid[0:h, 0:w]
+    img = np.stack([(xx * 3 + k * 7) % 256, (yy * 4 + k * 13) % 256, ((xx + yy) * 2 + k * 29) % 256], axis=-1)
+    return img.astype(np.uint8)
+
+
+def _annotation(t: float, k: int, w: int, h: int) -> dict:
+    persons = []
+    if k % 3 == 0:  # a crowd of small people
+        persons = [{"id": j, "box": [5 + 12 * j, 20, 12 + 12 * j, 40], "dist": 12.0} for j in range(6)]
+    elif k % 3 == 1:  # one person close by
+        persons = [{"id": 99, "box": [10, 5, 60, 58], "dist": 1.5}]
+    lights = [{"box": [70, 2, 74, 10], "state": "red", "dist": 9.0}] if k % 4 == 0 else []
+    return {"t": round(t, 6), "persons": persons, "lights": lights, "crossing": bool(k % 4 == 0)}
+
+
+def build_tiny_expert(root, clips=(("walk_a", 0.35), ("walk_b", -0.3), ("walk_c", 0.0)), rate_hz=2.0, seconds=45.0):
+    """An expert-kind dataset in our format: image-folder frames, poses = ground truth, annotations; all test."""
+    import json
+
+    import cv2
+
+    from citywalker.dataset.format import ClipRecord, DatasetInfo, DatasetWriter, Intrinsics
+    from citywalker.trajectory import Trajectory
+
+    w, h = 80, 60
+    writer = DatasetWriter(root, DatasetInfo(kind="expert", pose_rate_hz=rate_hz, label_rate_hz=1.0))
+    for n, (cid, turn_rate) in enumerate(clips):
+        t, xz, heading = _walk(rate_hz, seconds, turn_at=12.0 + 4 * n, turn_rate=turn_rate)
+        folder = root / "frames" / cid
+        folder.mkdir(parents=True)
+        for k in range(len(t)):
+            cv2.imwrite(str(folder / f"{k:05d}.png"), cv2.cvtColor(_frame(k + 100 * n, w, h), cv2.COLOR_RGB2BGR))
+        (folder / "times.txt").write_text("".join(f"{v:.6f}\n" for v in t))
+        traj = Trajectory(t, _upright(xz, heading))
+        ann = "".join(json.dumps(_annotation(float(v), k, w, h)) + "\n" for k, v in enumerate(t))
+        rec = ClipRecord(
+            id=cid,
+            source=f"frames/{cid}",
+            t_start=float(t[0]),
+            t_end=float(t[-1]),
+            width=w,
+            height=h,
+            fps=rate_hz,
+            intrinsics=Intrinsics.default_for(w, h),
+            kind="expert",
+            split="test",
+        )
+        writer.write_clip(rec, traj, {"producer": "tests"}, gt=traj, extra_files={"annotations": ann})
+    return root
+
+
+@pytest.fixture
+def tiny_expert(tmp_path):
+    return build_tiny_expert(tmp_path / "expert")
+
+
+@pytest.fixture
+def tiny_checkpoint(tmp_path):
+    """A tiny random policy checkpoint (tiny encoder, 1-layer transformer)."""
+
+    def make(name="tiny.ckpt", seed=0):
+        import torch
+
+        from citywalker.models import CityWalkerModel, EncoderConfig, ModelConfig, save_policy
+
+        torch.manual_seed(seed)
+        model = CityWalkerModel(ModelConfig(width=32, depth=1, heads=2, ff_dim=64), encoder_dim=32)
+        path = tmp_path / name
+        save_policy(path, model, EncoderConfig(name="tiny", options={"dim": 32, "seed": seed}))
+        return path
+
+    return make

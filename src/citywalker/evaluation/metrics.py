@@ -67,6 +67,23 @@ def action_angles(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
     return np.where(zp & zg, 0.0, ang)
 
 
+def _errors(pred: np.ndarray, gt: np.ndarray, min_dist: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Angles (N, 5) degrees, whether they count (N,), Euclidean errors (N, 5) metres."""
+    angles = action_angles(pred, gt)
+    angle_ok = np.hypot(gt[:, -1, 0], gt[:, -1, 1]) > min_dist
+    err = np.hypot(pred[..., 0] - gt[..., 0], pred[..., 1] - gt[..., 1])
+    return angles, angle_ok, err
+
+
+def sample_errors(pred: np.ndarray, gt: np.ndarray, min_dist: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """Per sample: the largest angle error (N,) in degrees (NaN where angles do not count) and the largest
+    Euclidean error (N,) in metres — what ranks samples for the qualitative plots."""
+    pred = np.asarray(pred, dtype=np.float64)
+    gt = np.asarray(gt, dtype=np.float64)
+    angles, ok, err = _errors(pred, gt, min_dist)
+    return np.where(ok, angles.max(axis=1, initial=0.0), np.nan), err.max(axis=1, initial=0.0)
+
+
 def _check(pred, gt, logits, labels, flags) -> tuple[np.ndarray, ...]:
     pred = np.asarray(pred, dtype=np.float64)
     gt = np.asarray(gt, dtype=np.float64)
@@ -154,9 +171,7 @@ def score(
     """
     pred, gt, logits, labels, flags = _check(pred, gt, arrival_logits, arrival_labels, flags)
     n = len(pred)
-    angles = action_angles(pred, gt)
-    angle_ok = np.hypot(gt[:, -1, 0], gt[:, -1, 1]) > min_dist
-    err = np.hypot(pred[..., 0] - gt[..., 0], pred[..., 1] - gt[..., 1])
+    angles, angle_ok, err = _errors(pred, gt, min_dist)
     correct = (logits > 0.0) == (labels > 0.5)  # sigmoid(l) > 0.5 ⇔ l > 0
     everything = np.ones(n, dtype=bool)
     all_rec = _cell(angles, angle_ok, err, correct, everything)
