@@ -3,7 +3,8 @@
 For every annotated frame at the label rate (all clips of a recorded dataset, up to --max-frames), the scenario
 rules (`citywalker.evaluation.scenarios`) are applied once to the ground-truth annotations and once to each
 available detector's output on the rendered frame; the JSON gives precision, recall and counts per scenario
-(Crossing, Proximity, Crowd), the prevalence of each scenario, and the time per frame. A scenario a detector
+(Crossing, Proximity, Crowd) and for "a traffic light in view" (the detector alone, without the Crossing rule),
+the prevalence of each, and the time per frame. A scenario a detector
 cannot see (Crossing for `hog`) is reported as not labelled. Unavailable backends say why.
 
     python bench/detector_accuracy.py DATASET [--detector-option model=ssd.pb ...] [--out result.json]
@@ -25,16 +26,23 @@ import numpy as np
 
 from citywalker.atomic import atomic_write_json
 from citywalker.dataset.format import Dataset
-from citywalker.evaluation.detectors import DetectorError, build_detector, detector_names, parse_option_strings
+from citywalker.evaluation.detectors import (
+    TRAFFIC_LIGHT,
+    DetectorError,
+    build_detector,
+    detector_names,
+    parse_option_strings,
+)
 from citywalker.evaluation.detectors.annotations import read_annotations, to_detections
 from citywalker.evaluation.scenarios import NEEDS, ScenarioConfig, detection_flags
 from citywalker.video import read_frames_at
 
 SCENES = ("Crossing", "Proximity", "Crowd")
+LIGHT = "light in view"  # a traffic light detected (score > light_score) vs one annotated: the detector alone
 
 
 def annotated_frames(ds: Dataset, rate_hz: float, max_frames: int) -> list[tuple[str, float, tuple[bool, ...]]]:
-    """(clip, t, ground-truth (Crossing, Proximity, Crowd)) at about `rate_hz`, spread over all clips."""
+    """(clip, t, ground truth (Crossing, Proximity, Crowd, light in view)) at about `rate_hz`, over all clips."""
     cfg = ScenarioConfig()
     out = []
     for rec in ds.records():
@@ -46,7 +54,8 @@ def annotated_frames(ds: Dataset, rate_hz: float, max_frames: int) -> list[tuple
         for row in rows:
             t = float(row["t"])
             if t + 1e-6 >= next_t:
-                out.append((rec.id, t, detection_flags(to_detections(row, rec.width, rec.height), cfg)))
+                d = to_detections(row, rec.width, rec.height)
+                out.append((rec.id, t, (*detection_flags(d, cfg), bool(len(d.light_boxes)))))
                 next_t = t + 1.0 / rate_hz
     if len(out) > max_frames:
         keep = np.linspace(0, len(out) - 1, max_frames).round().astype(int)
@@ -77,11 +86,13 @@ def run_detector(det, ds: Dataset, frames, truth: np.ndarray) -> dict:
     for clip, idx in by_clip.items():
         times = [frames[i][1] for i in idx]
         for i, (_, frame) in zip(idx, read_frames_at(ds.source_path(clip), times), strict=True):
-            pred[i] = detection_flags(det.detect(frame), cfg)
+            d = det.detect(frame)
+            pred[i] = (*detection_flags(d, cfg), bool(np.any(d.light_scores > cfg.light_score)))
     seconds = time.perf_counter() - t0
     out: dict = {"limits": det.limits, "ms_per_frame (incl. decoding)": round(1000 * seconds / max(len(frames), 1), 1)}
     for j, s in enumerate(SCENES):
         out[s] = _pr(pred[:, j], truth[:, j]) if NEEDS[s] in det.labels else "not labelled"
+    out[LIGHT] = _pr(pred[:, 3], truth[:, 3]) if TRAFFIC_LIGHT in det.labels else "not labelled"
     return out
 
 
@@ -132,7 +143,7 @@ def main() -> int:
             "clips": len({f[0] for f in frames}),
             "truth": "annotations (Crossing = the recorder's crossing flag, else a light in view)",
             "rules": vars(ScenarioConfig()),
-            "prevalence": {s: round(float(truth[:, j].mean()), 4) for j, s in enumerate(SCENES)},
+            "prevalence": {s: round(float(truth[:, j].mean()), 4) for j, s in enumerate((*SCENES, LIGHT))},
             "detectors": {},
         }
         dnn_opts = parse_option_strings(args.detector_option)

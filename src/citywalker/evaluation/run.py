@@ -153,8 +153,6 @@ def evaluate(
 ) -> Evaluation:
     """Score each (name, checkpoint path) and the baselines on `<data>/eval/<split>.npz` (drawn with `seed` if
     missing). Samples never labelled by `citywalker scenarios` get the geometric scenarios only."""
-    import torch
-
     from citywalker import load_policy
 
     dataset = Dataset(data)
@@ -171,7 +169,6 @@ def evaluate(
         if name in BASELINES:
             raise ValueError(f"method name {name!r} is taken by a baseline; choose another (name=path)")
         policy = load_policy(str(path))
-        torch.manual_seed(0)
         wps, logits, source = predict_checkpoint(policy, dataset, evalset, batch_size, progress)
         cfg = policy.config
         methods.append(
