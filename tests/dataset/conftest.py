@@ -137,3 +137,14 @@ def pyav_frames(monkeypatch):
     monkeypatch.setattr(features, "read_frames", pyav_read_frames)
     monkeypatch.setattr(frames.FrameReader, "source", lambda self, cid: self.dataset.source_path(cid))
     return pyav_read_frames
+
+
+@pytest.fixture(autouse=True)
+def one_torch_thread():
+    """Small tensors on a shared 2-core machine run faster (and steadier) on one thread."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)

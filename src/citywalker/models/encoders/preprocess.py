@@ -1,0 +1,45 @@
+"""Image preprocessing shared by the encoders: centre crop, resize, normalisation — one implementation.
+
+All functions take and return (B, 3, H, W) float tensors; crops and sizes are (height, width) in pixels.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+
+
+def center_crop(frames: torch.Tensor, crop: tuple[int, int] | None) -> torch.Tensor:
+    """The central (h, w) window; a frame smaller than the crop in a dimension keeps that whole dimension."""
+    if crop is None:
+        return frames
+    h, w = frames.shape[-2:]
+    ch, cw = min(int(crop[0]), h), min(int(crop[1]), w)
+    top, left = (h - ch) // 2, (w - cw) // 2
+    return frames[..., top : top + ch, left : left + cw]
+
+
+def resize(frames: torch.Tensor, size: tuple[int, int] | None) -> torch.Tensor:
+    """Bilinear resize to (h, w), antialiased when shrinking; None or the same size returns the input."""
+    if size is None or tuple(frames.shape[-2:]) == tuple(size):
+        return frames
+    shrink = size[0] < frames.shape[-2] or size[1] < frames.shape[-1]
+    return F.interpolate(frames, size=tuple(size), mode="bilinear", align_corners=False, antialias=shrink)
+
+
+def normalize(frames: torch.Tensor, mean: tuple[float, ...], std: tuple[float, ...]) -> torch.Tensor:
+    m = torch.tensor(mean, dtype=frames.dtype, device=frames.device).view(1, 3, 1, 1)
+    s = torch.tensor(std, dtype=frames.dtype, device=frames.device).view(1, 3, 1, 1)
+    return (frames - m) / s
+
+
+def as_pair(v: tuple[int, int] | list[int] | None) -> tuple[int, int] | None:
+    """A (height, width) pair from a list/tuple (YAML gives lists), checked positive."""
+    if v is None:
+        return None
+    if len(v) != 2 or any(int(x) <= 0 for x in v):
+        raise ValueError(f"expected (height, width) in pixels, got {v!r}")
+    return int(v[0]), int(v[1])
