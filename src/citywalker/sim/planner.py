@@ -1,0 +1,307 @@
+"""Routes over the sidewalk network: a graph of block corners joined by sidewalk sides and zebra crossings.
+
+Nodes are the corners of each block's sidewalk centreline (half a sidewalk width in from the curb); edges are the
+four sides of every block and the crossings between neighbouring blocks. A `Path` is a dense polyline in world
+metres (x east, y north) that knows where it enters and leaves each crossing, so walkers can wait at red lights.
+Scenario routes (forward, left, right, crossing, crowd, detour) are 50–100 m long, as in the paper's tests.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from citywalker.sim.world import World
+
+CORNERS = ("sw", "se", "ne", "nw")  # counter-clockwise around a block
+SCENARIOS = ("forward", "left", "right", "crossing", "crowd", "detour")
+Node = tuple[int, int, str]
+
+
+@dataclass
+class Path:
+    """A polyline (N, 2) in world metres with the crossings it uses: (s_enter, s_exit, crossing index)."""
+
+    points: np.ndarray
+    crossings: list[tuple[float, float, int]] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        pts = np.asarray(self.points, dtype=np.float64).reshape(-1, 2)
+        keep = np.concatenate([[True], np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-6])
+        self.points = pts[keep]
+        seg = np.linalg.norm(np.diff(self.points, axis=0), axis=1)
+        self.s = np.concatenate([[0.0], np.cumsum(seg)])
+
+    @property
+    def length(self) -> float:
+        return float(self.s[-1])
+
+    def at(self, s: float) -> np.ndarray:
+        """Point at arc length `s` (clamped to the ends)."""
+        s = float(np.clip(s, 0.0, self.length))
+        i = int(np.clip(np.searchsorted(self.s, s, side="right") - 1, 0, len(self.s) - 2))
+        seg = self.s[i + 1] - self.s[i]
+        f = 0.0 if seg <= 0 else (s - self.s[i]) / seg
+        return self.points[i] + f * (self.points[i + 1] - self.points[i])
+
+    def heading_at(self, s: float) -> float:
+        """Heading (radians from north, clockwise) of the segment at arc length `s`."""
+        s = float(np.clip(s, 0.0, self.length))
+        i = int(np.clip(np.searchsorted(self.s, s, side="right") - 1, 0, len(self.s) - 2))
+        d = self.points[i + 1] - self.points[i]
+        return math.atan2(d[0], d[1])
+
+    def project(self, p: np.ndarray, s_hint: float | None = None, window: float = 15.0) -> float:
+        """Arc length of the point of the path nearest to `p` (searching ±window around s_hint when given)."""
+        p = np.asarray(p, dtype=np.float64)
+        a, b = self.points[:-1], self.points[1:]
+        ab = b - a
+        den = np.maximum((ab * ab).sum(axis=1), 1e-12)
+        f = np.clip(((p - a) * ab).sum(axis=1) / den, 0.0, 1.0)
+        q = a + f[:, None] * ab
+        d = np.linalg.norm(q - p, axis=1)
+        s = self.s[:-1] + f * np.sqrt(den)
+        if s_hint is not None:
+            d = np.where(np.abs(s - s_hint) <= window, d, np.inf)
+            if not np.isfinite(d).any():
+                return float(np.clip(s_hint, 0, self.length))
+        return float(s[int(np.argmin(d))])
+
+    def prepend(self, p: np.ndarray) -> Path:
+        """This path with the point `p` put in front (crossing arc lengths shift accordingly)."""
+        shift = float(np.linalg.norm(self.points[0] - np.asarray(p, dtype=np.float64)))
+        return Path(
+            np.vstack([np.asarray(p, dtype=np.float64)[None], self.points]),
+            [(a + shift, b + shift, c) for a, b, c in self.crossings],
+        )
+
+    def waypoints(self, spacing: float = 10.0) -> np.ndarray:
+        """(M, 2) route waypoints: every corner of the polyline plus points so that none is > spacing apart."""
+        out = [self.points[0]]
+        for i in range(1, len(self.points)):
+            a, b = self.points[i - 1], self.points[i]
+            n = max(1, int(math.ceil(np.linalg.norm(b - a) / spacing - 1e-9)))
+            out.extend(a + (b - a) * k / n for k in range(1, n + 1))
+        return np.asarray(out)
+
+
+class RoutePlanner:
+    """Shortest paths and scenario routes on the sidewalk graph of one `World`."""
+
+    def __init__(self, world: World):
+        self.world = world
+        self.half = world.sw / 2
+        self.edges: dict[Node, list[tuple[Node, float, int | None]]] = {}
+        for b in world.blocks:
+            for a, c in zip(CORNERS, CORNERS[1:] + CORNERS[:1], strict=True):
+                self._add((b.i, b.j, a), (b.i, b.j, c), None)
+        for key, ci in world.crossing_at.items():
+            axis, k, m, end = key
+            if axis == "v":  # road k between block columns k-1 and k, block row m
+                ca, cb = ("se", "sw") if end == "s" else ("ne", "nw")
+                self._add((k - 1, m, ca), (k, m, cb), ci)
+            else:  # road k between block rows k-1 and k, block column m
+                ca, cb = ("nw", "sw") if end == "w" else ("ne", "se")
+                self._add((m, k - 1, ca), (m, k, cb), ci)
+
+    def _add(self, a: Node, b: Node, crossing: int | None) -> None:
+        d = float(np.linalg.norm(self.node_xy(a) - self.node_xy(b)))
+        self.edges.setdefault(a, []).append((b, d, crossing))
+        self.edges.setdefault(b, []).append((a, d, crossing))
+
+    def node_xy(self, n: Node) -> np.ndarray:
+        r = self.world.block(n[0], n[1]).rect
+        x = r.x0 + self.half if n[2] in ("sw", "nw") else r.x1 - self.half
+        y = r.y0 + self.half if n[2] in ("sw", "se") else r.y1 - self.half
+        return np.array([x, y])
+
+    # ------------------------------------------------------------------ paths from node sequences
+    def path_through(self, nodes: list[Node], start: np.ndarray | None = None, end: np.ndarray | None = None) -> Path:
+        """Polyline through `nodes`, optionally starting/ending at points on the first/last edge."""
+        pts = [self.node_xy(n) for n in nodes]
+        crossings = []
+        s = 0.0
+        for a, b in zip(nodes[:-1], nodes[1:], strict=True):
+            d, ci = next((d, c) for (n, d, c) in self.edges[a] if n == b)
+            if ci is not None:
+                crossings.append((s + self.half, s + d - self.half, ci))
+            s += d
+        if start is not None:
+            shift = float(np.linalg.norm(pts[0] - start))
+            pts[0] = np.asarray(start, dtype=np.float64)
+            crossings = [(a - shift, b - shift, c) for a, b, c in crossings]
+        if end is not None:
+            pts[-1] = np.asarray(end, dtype=np.float64)
+        return Path(np.asarray(pts), crossings)
+
+    def shortest(self, a: Node, b: Node) -> list[Node]:
+        """Dijkstra over the sidewalk graph; raises ValueError when b cannot be reached."""
+        dist = {a: 0.0}
+        prev: dict[Node, Node] = {}
+        heap = [(0.0, a)]
+        while heap:
+            d, n = heapq.heappop(heap)
+            if n == b:
+                break
+            if d > dist.get(n, math.inf):
+                continue
+            for m, w, _ in self.edges[n]:
+                nd = d + w
+                if nd < dist.get(m, math.inf):
+                    dist[m], prev[m] = nd, n
+                    heapq.heappush(heap, (nd, m))
+        if b not in dist:
+            raise ValueError(f"no sidewalk route from {a} to {b}")
+        out = [b]
+        while out[-1] != a:
+            out.append(prev[out[-1]])
+        return out[::-1]
+
+    def side_at(self, p: np.ndarray, max_dist: float = 3.0) -> tuple[Node, Node] | None:
+        """The block side (node pair along a sidewalk) nearest to `p`, or None when p is not on a sidewalk side."""
+        p = np.asarray(p, dtype=np.float64)
+        ax, i = self.world._locate(float(p[0]), self.world.road_x)
+        ay, j = self.world._locate(float(p[1]), self.world.road_y)
+        if ax != "block" or ay != "block":
+            return None
+        ring = list(zip(CORNERS, CORNERS[1:] + CORNERS[:1], strict=True))
+        best = min(ring, key=lambda e: _seg_dist(p, self.node_xy((i, j, e[0])), self.node_xy((i, j, e[1]))))
+        a, b = (i, j, best[0]), (i, j, best[1])
+        return (a, b) if _seg_dist(p, self.node_xy(a), self.node_xy(b)) <= max_dist else None
+
+    def nearest_node(self, p: np.ndarray) -> Node:
+        p = np.asarray(p, dtype=np.float64)
+        return min(self.edges, key=lambda n: float(np.linalg.norm(self.node_xy(n) - p)))
+
+    def plan(self, start: np.ndarray, goal: np.ndarray) -> Path:
+        """A sidewalk path from the node nearest `start` to the node nearest `goal`, ending exactly at both."""
+        nodes = self.shortest(self.nearest_node(start), self.nearest_node(goal))
+        pts = [np.asarray(start, dtype=np.float64)]
+        path = self.path_through(nodes)
+        shift = float(np.linalg.norm(path.points[0] - pts[0]))
+        crossings = [(a + shift, b + shift, c) for a, b, c in path.crossings]
+        return Path(np.vstack([pts, path.points, [np.asarray(goal, dtype=np.float64)]]), crossings)
+
+    def random_walk(self, rng: np.random.Generator, start: Node, n_edges: int, first: Node | None = None) -> list[Node]:
+        """A node sequence wandering `n_edges` edges without immediate U-turns (crossing with probability ~½)."""
+        nodes = [start] if first is None else [start, first]
+        while len(nodes) < n_edges + 1:
+            here = nodes[-1]
+            options = [m for m, _, _ in self.edges[here] if len(nodes) < 2 or m != nodes[-2]]
+            nodes.append(options[int(rng.integers(0, len(options)))])
+        return nodes
+
+    # ------------------------------------------------------------------ scenario routes
+    def scenario(self, name: str, rng: np.random.Generator) -> Path:
+        """A 50–100 m route of the named scenario, drawn with `rng` (see module docstring)."""
+        if name not in SCENARIOS:
+            raise ValueError(f"unknown scenario {name!r}; choose from {', '.join(SCENARIOS)}")
+        for _ in range(200):
+            path = getattr(self, f"_{name}")(rng)
+            if path is not None and 50.0 <= path.length <= 100.0 + 1e-6:
+                return path
+        raise RuntimeError(f"could not draw a {name!r} route in this city (blocks too small?)")
+
+    def _side(self, rng: np.random.Generator, with_zone: bool | None = False) -> tuple[Node, Node]:
+        """A random directed block side (a → b); with_zone picks sides with (True) or without (False) a zone."""
+        zone_sides = self._zone_sides()
+        while True:
+            b = self.world.blocks[int(rng.integers(0, len(self.world.blocks)))]
+            k = int(rng.integers(0, 4))
+            a, c = CORNERS[k], CORNERS[(k + 1) % 4]
+            pair = ((b.i, b.j, a), (b.i, b.j, c))
+            has = frozenset(pair) in zone_sides
+            if with_zone is None or has == with_zone:
+                return pair if rng.random() < 0.5 else (pair[1], pair[0])
+
+    def _zone_sides(self) -> set[frozenset]:
+        """Block sides (as unordered node pairs) that hold a construction zone."""
+        out = set()
+        ring = list(zip(CORNERS, CORNERS[1:] + CORNERS[:1], strict=True))
+        for zi in self.world.zones:
+            z = self.world.props[zi]
+            p = np.array([z.x, z.y])
+            for b in self.world.blocks:
+                if b.rect.contains(z.x, z.y):
+                    best = min(
+                        (((b.i, b.j, c1), (b.i, b.j, c2)) for c1, c2 in ring),
+                        key=lambda e: _seg_dist(p, self.node_xy(e[0]), self.node_xy(e[1])),
+                    )
+                    out.add(frozenset(best))
+        return out
+
+    def _forward(self, rng: np.random.Generator, with_zone: bool = False) -> Path | None:
+        a, b = self._side(rng, with_zone)
+        pa, pb = self.node_xy(a), self.node_xy(b)
+        side = float(np.linalg.norm(pb - pa))
+        length = float(rng.uniform(50.0, 100.0))
+        if side < length + 4.0:
+            return None
+        s0 = float(rng.uniform(2.0, side - length - 2.0))
+        u = (pb - pa) / side
+        return Path(np.array([pa + u * s0, pa + u * (s0 + length)]))
+
+    def _detour(self, rng: np.random.Generator) -> Path | None:
+        if not self.world.zones:
+            raise RuntimeError("this city has no construction zones (city.construction_zones = 0): no detour routes")
+        return self._forward(rng, with_zone=True)
+
+    def _crowd(self, rng: np.random.Generator) -> Path | None:
+        return self._forward(rng)
+
+    def _turn(self, rng: np.random.Generator, left: bool) -> Path | None:
+        a, b = self._side(rng)
+        # going counter-clockwise around a block keeps it on the left: the turn at the corner is a left turn
+        ia, ib = CORNERS.index(a[2]), CORNERS.index(b[2])
+        ccw = (ib - ia) % 4 == 1
+        if ccw != left:
+            a, b = b, a
+            ia, ib = ib, ia
+        step = 1 if left else -1
+        c = (b[0], b[1], CORNERS[(ib + step) % 4])
+        pa, pb, pc = self.node_xy(a), self.node_xy(b), self.node_xy(c)
+        l1max, l2max = float(np.linalg.norm(pb - pa)) - 2.0, float(np.linalg.norm(pc - pb)) - 2.0
+        l1 = float(rng.uniform(20.0, min(60.0, l1max)))
+        l2 = float(rng.uniform(max(50.0 - l1, 15.0), min(100.0 - l1, l2max))) if l2max > 15 else 0.0
+        if l2 <= 0 or l1 <= 0:
+            return None
+        start = pb + (pa - pb) / np.linalg.norm(pa - pb) * l1
+        end = pb + (pc - pb) / np.linalg.norm(pc - pb) * l2
+        return Path(np.array([start, pb, end]))
+
+    def _left(self, rng: np.random.Generator) -> Path | None:
+        return self._turn(rng, left=True)
+
+    def _right(self, rng: np.random.Generator) -> Path | None:
+        return self._turn(rng, left=False)
+
+    def _crossing(self, rng: np.random.Generator) -> Path | None:
+        a, b = self._side(rng)
+        pa, pb = self.node_xy(a), self.node_xy(b)
+        u = (pb - pa) / np.linalg.norm(pb - pa)
+        across = [(m, d, c) for m, d, c in self.edges[b] if c is not None]
+        ahead = [(m, d, c) for m, d, c in across if np.dot(self.node_xy(m) - pb, u) > 0.9 * d]
+        if not ahead:
+            return None
+        m, d, ci = ahead[0]
+        nxt = [n for n, _, c in self.edges[m] if c is None and np.dot(self.node_xy(n) - self.node_xy(m), u) > 1.0]
+        if not nxt:
+            return None
+        pm, pn = self.node_xy(m), self.node_xy(nxt[0])
+        l1 = float(rng.uniform(15.0, 40.0))
+        l2max = float(np.linalg.norm(pn - pm)) - 2.0
+        lo, hi = max(50.0 - l1 - d, 5.0), min(100.0 - l1 - d, l2max)
+        if hi <= lo or l1 > float(np.linalg.norm(pb - pa)) - 2.0:
+            return None
+        l2 = float(rng.uniform(lo, hi))
+        start, end = pb - u * l1, pm + u * l2
+        return Path(np.array([start, pb, pm, end]), [(l1 + self.half, l1 + d - self.half, ci)])
+
+
+def _seg_dist(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    ab = b - a
+    f = float(np.clip(np.dot(p - a, ab) / max(float(np.dot(ab, ab)), 1e-12), 0.0, 1.0))
+    return float(np.linalg.norm(a + f * ab - p))
