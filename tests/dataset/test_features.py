@@ -129,3 +129,32 @@ def test_commands(clips_dataset, pyav_frames, capsys):
     assert main(["eval-sets", str(ds.root), "--splits", "train", "--seed", "3"]) == 2
     assert "seed" in capsys.readouterr().err
     assert main(["eval-sets", str(ds.root), "--splits", "val"]) == 1
+
+
+def test_ray_engine_driver_with_a_stand_in_ray(clips_dataset, pyav_frames, monkeypatch):
+    """The Ray path's driver logic (tasks per clip, results, failures) against a synchronous stand-in for Ray."""
+    import sys
+    import types
+
+    calls = {"init": 0}
+
+    class Ref:
+        def __init__(self, value):
+            self.value = value
+
+    def remote(fn):
+        return types.SimpleNamespace(remote=lambda *a: Ref(fn(*a)))
+
+    fake = types.SimpleNamespace(
+        remote=remote,
+        is_initialized=lambda: calls["init"] > 0,
+        init=lambda **kw: calls.__setitem__("init", calls["init"] + 1),
+        wait=lambda refs, num_returns=1: (refs[:num_returns], refs[num_returns:]),
+        get=lambda ref: ref.value,
+    )
+    monkeypatch.setitem(sys.modules, "ray", fake)
+    ds, _ = clips_dataset
+    s = cache_features(ds, "tiny", engine="ray", progress=False)
+    assert calls["init"] == 1 and sorted(s.encoded) == ["v_000", "v_001", "v_002"] and s.frames == 183
+    local = cache_features(ds, "tiny", clips=["v_001"], progress=False)
+    assert local.skipped == ["v_001"]  # the Ray run's files are whole

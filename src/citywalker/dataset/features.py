@@ -27,7 +27,8 @@ from citywalker.models.encoders import FrameEncoder, build_encoder
 
 @dataclass
 class CacheSummary:
-    """What one run of the cache did. `seconds` is wall time; frames/s counts encoded frames only."""
+    """What one run of the cache did. `seconds`: wall time of the run; `encode_seconds`: decoding + encoding
+    only (frames/s is over that, without building the encoder or starting Ray)."""
 
     key: str
     directory: Path
@@ -36,10 +37,11 @@ class CacheSummary:
     failed: dict[str, str] = field(default_factory=dict)
     frames: int = 0
     seconds: float = 0.0
+    encode_seconds: float = 0.0
 
     @property
     def frames_per_s(self) -> float:
-        return self.frames / self.seconds if self.seconds > 0 else 0.0
+        return self.frames / self.encode_seconds if self.encode_seconds > 0 else 0.0
 
     def line(self) -> str:
         return (
@@ -141,6 +143,10 @@ def cache_features(
     Resumable: clips whose file is whole are skipped. `engine="ray"` encodes one clip per Ray task (extra
     `ray`; `address` joins an existing cluster), each worker building its own encoder.
     """
+    if engine not in ("local", "ray"):
+        raise ValueError(f"engine must be 'local' or 'ray', got {engine!r}")
+    if engine == "ray":
+        _require_ray()
     ds = dataset if isinstance(dataset, Dataset) else Dataset(dataset)
     kwargs = dict(encoder_kwargs or {})
     t0 = time.perf_counter()
@@ -156,13 +162,13 @@ def cache_features(
             summary.skipped.append(cid)
         else:
             todo.append((cid, n))
-    if engine == "local":
+    t1 = time.perf_counter()
+    if engine != "ray":
         _run_local(ds, enc, todo, batch_size, summary, progress)
-    elif engine == "ray":
+    else:
         del enc
         _run_ray(ds, encoder, kwargs, todo, batch_size, summary, progress, address)
-    else:
-        raise ValueError(f"engine must be 'local' or 'ray', got {engine!r}")
+    summary.encode_seconds = time.perf_counter() - t1
     summary.seconds = time.perf_counter() - t0
     return summary
 
@@ -183,12 +189,18 @@ def _run_local(ds, enc, todo, batch_size, summary, progress) -> None:
             summary.frames += n
 
 
-def _run_ray(ds, name, kwargs, todo, batch_size, summary, progress, address) -> None:
+def _require_ray():
     try:
         import ray
     except ModuleNotFoundError:
         raise RuntimeError("engine 'ray' needs Ray: pip install 'citywalker[ray]'") from None
+    return ray
+
+
+def _run_ray(ds, name, kwargs, todo, batch_size, summary, progress, address) -> None:
     from tqdm import tqdm
+
+    ray = _require_ray()
 
     @ray.remote
     def work(root: str, cid: str) -> tuple[str, int, str | None]:
