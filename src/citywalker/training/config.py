@@ -1,0 +1,108 @@
+"""The typed training configuration: one YAML file (configs/*.yaml) → `TrainConfig`, saved with every run.
+
+Unknown keys and wrong types are refused with the file and key named (`citywalker.config`); the resolved config
+is written to `<output_dir>/config.yaml` and stored inside every checkpoint, and reads back with
+`load_train_config` (YAML safe loader, no code).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+from citywalker.config import load_config
+from citywalker.models.checkpoint import EncoderConfig
+from citywalker.models.citywalker import ModelConfig
+from citywalker.training.data import DataConfig
+from citywalker.training.losses import LossConfig
+from citywalker.training.module import OptimConfig
+
+
+@dataclass
+class TrainerConfig:
+    """How Lightning runs the training.
+
+    Attributes:
+        max_epochs: epochs over the training samples (paper: 10).
+        accelerator: `cpu` (the default: one CPU process), `gpu`, or `auto`.
+        devices: processes per node; more than 1 runs DDP (gloo on CPUs, NCCL on GPUs).
+        num_nodes: machines for multi-node DDP.
+        precision: `32`, `bf16-mixed`, `16-mixed`, or `auto` (bf16-mixed on GPUs that support it, else 32).
+        seed: seeds weights, data order and dropout; the same seed gives the same run.
+        logger: `tensorboard` (default), `wandb` (needs the `wandb` extra), or `none`.
+        wandb_project: W&B project name when `logger: wandb`.
+        log_every_n_steps: logging interval in optimiser steps.
+        val_every_n_epochs: run validation every this many epochs (when a validation split exists).
+        gradient_clip: clip the gradient norm to this value (0 = off).
+    """
+
+    max_epochs: int = 10
+    accelerator: Literal["cpu", "gpu", "auto"] = "cpu"
+    devices: int = 1
+    num_nodes: int = 1
+    precision: Literal["32", "bf16-mixed", "16-mixed", "auto"] = "auto"
+    seed: int = 0
+    logger: Literal["tensorboard", "wandb", "none"] = "tensorboard"
+    wandb_project: str = "citywalker"
+    log_every_n_steps: int = 50
+    val_every_n_epochs: int = 1
+    gradient_clip: float = 0.0
+
+    def validate(self) -> None:
+        if self.max_epochs < 1 or self.devices < 1 or self.num_nodes < 1:
+            raise ValueError("max_epochs, devices and num_nodes must be ≥ 1")
+        if self.log_every_n_steps < 1 or self.val_every_n_epochs < 1 or self.gradient_clip < 0:
+            raise ValueError("log_every_n_steps and val_every_n_epochs must be ≥ 1, gradient_clip ≥ 0")
+
+
+@dataclass
+class TrainConfig:
+    """A whole training run (`citywalker train CONFIG`); fine-tuning uses the same file layout.
+
+    Attributes:
+        output_dir: run folder: config.yaml, checkpoints/, logs/.
+        model: the network's size (fine-tuning takes it from the starting checkpoint).
+        encoder: the frozen image encoder whose cached features the run reads.
+        data: which samples, how many, how batched.
+        loss: loss weights.
+        optim: optimiser and schedule.
+        trainer: devices, precision, epochs, logging.
+    """
+
+    output_dir: str = "runs/citywalker"
+    model: ModelConfig = field(default_factory=ModelConfig)
+    encoder: EncoderConfig = field(default_factory=EncoderConfig)
+    data: DataConfig = field(default_factory=DataConfig)
+    loss: LossConfig = field(default_factory=LossConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    trainer: TrainerConfig = field(default_factory=TrainerConfig)
+
+
+def load_train_config(path: str | Path | None, overrides: list[str] | None = None) -> TrainConfig:
+    """Read a training config (YAML, safe loader) with `a.b=value` overrides; defaults when `path` is None."""
+    return load_config(TrainConfig, path, overrides)
+
+
+def finetune_config(path: str | Path, checkpoint: str | Path, overrides: list[str] | None = None) -> TrainConfig:
+    """A fine-tuning config: the file's data / loss / optim / trainer sections with the starting checkpoint's
+    model and encoder (a fine-tuning file must not set those: the weights fix them)."""
+    import yaml
+
+    from citywalker.config import ConfigError, apply_overrides, from_dict, to_dict
+    from citywalker.models.checkpoint import read_checkpoint
+
+    path = Path(path)
+    try:
+        raw = yaml.safe_load(path.read_text()) or {}
+    except (OSError, yaml.YAMLError) as e:
+        raise ConfigError(f"{path}: cannot read: {e}") from e
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{path}: expected a mapping at the top level")
+    fixed = [k for k in ("model", "encoder") if k in raw]
+    fixed += [o.split("=")[0] for o in overrides or [] if o.split(".")[0].split("=")[0] in ("model", "encoder")]
+    if fixed:
+        raise ConfigError(f"{path}: fine-tuning takes model and encoder from {checkpoint}; remove {fixed}")
+    policy = read_checkpoint(checkpoint).config
+    raw = dict(raw, model=to_dict(policy.model), encoder=to_dict(policy.encoder))
+    return from_dict(TrainConfig, apply_overrides(raw, overrides or []), source=str(path))

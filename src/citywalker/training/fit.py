@@ -1,0 +1,171 @@
+"""Run a training or fine-tuning job with Lightning: `train(cfg)` (what `citywalker train` calls).
+
+Output folder: `config.yaml` (the resolved typed config), `run.json` (git revision, start time, what it started
+from), checkpoints `epoch=NN.ckpt` + `last.ckpt` (each a Lightning checkpoint that `citywalker.load_policy`
+reads), and `logs/` (TensorBoard by default). `resume=` continues a run from one of its checkpoints — with the
+same config, the result equals an uninterrupted run's.
+"""
+
+from __future__ import annotations
+
+import datetime
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import lightning as L
+import torch
+
+from citywalker.atomic import atomic_write_json
+from citywalker.config import git_revision, save_config, to_dict
+from citywalker.models.checkpoint import CheckpointError, read_checkpoint
+from citywalker.training.config import TrainConfig
+from citywalker.training.data import build_datamodule
+from citywalker.training.module import CityWalkerLightning
+from citywalker.training.sampling import SeededData
+
+
+@dataclass
+class TrainResult:
+    output_dir: Path
+    last_checkpoint: Path
+    epochs: int
+    steps: int
+
+
+def resolve_precision(precision: str, accelerator: str) -> str:
+    """`auto` → bf16-mixed on a CUDA GPU that supports it, else 32-bit."""
+    if precision != "auto":
+        return precision
+    on_gpu = accelerator in ("gpu", "auto") and torch.cuda.is_available()
+    return "bf16-mixed" if on_gpu and torch.cuda.is_bf16_supported() else "32"
+
+
+def _logger(cfg: TrainConfig, out: Path):
+    kind = cfg.trainer.logger
+    if kind == "none":
+        return False
+    if kind == "wandb":
+        try:
+            import wandb  # noqa: F401
+        except ImportError as e:
+            raise ImportError("trainer.logger 'wandb' needs the wandb extra: pip install 'citywalker[wandb]'") from e
+        from lightning.pytorch.loggers import WandbLogger
+
+        return WandbLogger(project=cfg.trainer.wandb_project, save_dir=str(out / "logs"), name=out.name)
+    from lightning.pytorch.loggers import TensorBoardLogger
+
+    return TensorBoardLogger(save_dir=str(out / "logs"), name="", version="")
+
+
+class _WriteRunFiles(L.Callback):
+    """Writes config.yaml and run.json next to the checkpoints (rank 0 only)."""
+
+    def __init__(self, cfg: TrainConfig, out: Path, started_from: str | None, resumed_from: str | None):
+        self.cfg, self.out, self.started_from, self.resumed_from = cfg, out, started_from, resumed_from
+
+    def on_fit_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        if not trainer.is_global_zero:
+            return
+        save_config(self.cfg, self.out / "config.yaml")
+        atomic_write_json(
+            self.out / "run.json",
+            {
+                "git_revision": git_revision(),
+                "started": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+                "init_from": self.started_from,
+                "resumed_from": self.resumed_from,
+                "world_size": trainer.world_size,
+                "precision": str(trainer.precision),
+            },
+        )
+
+
+def build_module(cfg: TrainConfig, encoder=None, with_encoder: bool = False) -> CityWalkerLightning:
+    """The LightningModule for `cfg` (the encoder is built to learn its key and feature size)."""
+    enc = encoder if encoder is not None else cfg.encoder.build()
+    return CityWalkerLightning(
+        cfg.model,
+        cfg.encoder,
+        encoder_dim=enc.dim,
+        encoder_key=enc.key,
+        loss=cfg.loss,
+        optim=cfg.optim,
+        seed=cfg.trainer.seed,
+        training_config=to_dict(cfg),
+        encoder=enc if with_encoder else None,
+    )
+
+
+def load_initial_weights(module: CityWalkerLightning, path: str | Path) -> None:
+    """Start from a policy checkpoint's network weights (fine-tuning); its model and encoder must match."""
+    ckpt = read_checkpoint(path)
+    if ckpt.config.model != module.model.cfg:
+        raise CheckpointError(f"{path}: its model {ckpt.config.model} differs from the configured {module.model.cfg}")
+    if ckpt.config.encoder_key != module.encoder_key:
+        raise CheckpointError(
+            f"{path}: trained on features of {ckpt.config.encoder_key}, but this run reads {module.encoder_key}"
+        )
+    module.model.load_state_dict(ckpt.model_state, strict=True)
+
+
+def train(
+    cfg: TrainConfig,
+    *,
+    datamodule: L.LightningDataModule | None = None,
+    init_from: str | Path | None = None,
+    resume: str | Path | None = None,
+    encoder=None,
+    progress: bool = True,
+) -> TrainResult:
+    """Train (or fine-tune with `init_from`, or continue with `resume`) and return where the results are."""
+    out = Path(cfg.output_dir)
+    L.seed_everything(cfg.trainer.seed, workers=True, verbose=False)
+    module = build_module(cfg, encoder)
+    if init_from is not None:
+        load_initial_weights(module, init_from)
+    dm = datamodule or build_datamodule(cfg.data, module.encoder_key, module.model.encoder_dim, cfg.trainer.seed)
+    dm = SeededData(dm, cfg.trainer.seed)
+    world = cfg.trainer.devices * cfg.trainer.num_nodes
+    strategy = "auto"
+    if world > 1:
+        from lightning.pytorch.strategies import DDPStrategy
+
+        on_cpu = cfg.trainer.accelerator == "cpu" or not torch.cuda.is_available()
+        strategy = DDPStrategy(process_group_backend="gloo" if on_cpu else "nccl")
+    ckpt_cb = L.pytorch.callbacks.ModelCheckpoint(
+        dirpath=str(out),
+        filename="epoch={epoch:02d}",
+        auto_insert_metric_name=False,
+        save_top_k=-1,
+        save_last=True,
+        every_n_epochs=1,
+    )
+    trainer = L.Trainer(
+        accelerator=cfg.trainer.accelerator,
+        devices=cfg.trainer.devices,
+        num_nodes=cfg.trainer.num_nodes,
+        strategy=strategy,
+        precision=resolve_precision(cfg.trainer.precision, cfg.trainer.accelerator),
+        max_epochs=cfg.trainer.max_epochs,
+        logger=_logger(cfg, out),
+        callbacks=[
+            ckpt_cb,
+            _WriteRunFiles(cfg, out, str(init_from) if init_from else None, str(resume) if resume else None),
+        ],
+        log_every_n_steps=cfg.trainer.log_every_n_steps,
+        check_val_every_n_epoch=cfg.trainer.val_every_n_epochs,
+        gradient_clip_val=cfg.trainer.gradient_clip or None,
+        num_sanity_val_steps=0,
+        use_distributed_sampler=False,  # SeededData shards the training order itself
+        enable_progress_bar=progress,
+        enable_model_summary=progress,
+        default_root_dir=str(out),
+    )
+    trainer.fit(module, datamodule=dm, ckpt_path=str(resume) if resume else None)
+    return TrainResult(out, out / "last.ckpt", trainer.current_epoch, trainer.global_step)
+
+
+def is_launched_rank() -> bool:
+    """True inside a DDP worker process that Lightning started (not the one the user ran)."""
+    return int(os.environ.get("LOCAL_RANK", "0")) > 0 or int(os.environ.get("NODE_RANK", "0")) > 0

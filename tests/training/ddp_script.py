@@ -1,0 +1,29 @@
+"""Run by test_ddp.py: a tiny synthetic training run; Lightning's DDP launcher re-runs this file for rank 1.
+
+usage: python ddp_script.py OUTPUT_DIR DEVICES BATCH_SIZE
+"""
+
+from __future__ import annotations
+
+import sys
+
+from citywalker.training import load_train_config, train
+
+out, devices, batch = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+cfg = load_train_config(
+    "configs/tiny.yaml",
+    [
+        f"output_dir={out}",
+        "model.width=32",
+        "model.depth=1",
+        "model.ff_dim=64",
+        "model.dropout=0.0",
+        "data.synthetic_train=256",
+        "data.synthetic_val=64",
+        f"data.batch_size={batch}",
+        "trainer.logger=none",
+        "trainer.max_epochs=1",
+        f"trainer.devices={devices}",
+    ],
+)
+train(cfg, progress=False)
