@@ -29,6 +29,14 @@ def test_scenarios_from_annotations(tiny_expert, capsys):
     for name, truth in _flags_by_hand(es.t).items():
         assert es.flags[:, SCENARIOS.index(name)].tolist() == truth.tolist(), name
     assert (es.flags[:, 5] == ~es.flags[:, :5].any(axis=1)).all()
+    # persons shorter than 30 px (the crowd's 20 px) count as not in view; the 53 px close person stays
+    assert (
+        main(["scenarios", str(tiny_expert), "--detector", "annotations", "--detector-option", "min_height_px=30"]) == 0
+    )
+    es = EvalSet.load(eval_set_path(tiny_expert, "test"))
+    assert not es.flags[:, SCENARIOS.index("Crowd")].any()
+    assert es.flags[:, SCENARIOS.index("Proximity")].tolist() == _flags_by_hand(es.t)["Proximity"].tolist()
+    assert es.info["scenarios"]["detector"]["options"] == {"min_height_px": 30}
 
 
 def test_hog_cannot_label_crossing_and_says_so(tiny_expert, tiny_checkpoint, tmp_path):

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -32,6 +33,21 @@ class AnnotationLabeller(Detector):
     limits = "ground truth from the recorder's annotations (simulator): every person and light in view, no misses"
     needs_frames = False
 
+    @dataclass
+    class Options:
+        min_height_px: float = 0.0
+        """persons and lights whose box is shorter than this count as not in view (a detector's resolution)"""
+
+        def __post_init__(self) -> None:
+            if self.min_height_px < 0:
+                raise ValueError("annotations: min_height_px must be ≥ 0")
+
+    def __init__(self, options: Options | None = None):
+        self.options = options or self.Options()
+
+    def describe(self) -> dict:
+        return {**super().describe(), "options": vars(self.options)}
+
     def detect(self, frame: np.ndarray) -> Detections:
         raise DetectorError("the annotations labeller reads annotations/<clip>.jsonl, not pixels: use detect_clip")
 
@@ -50,7 +66,8 @@ class AnnotationLabeller(Detector):
             best = min((j for j in (i - 1, i) if 0 <= j < len(row_t)), key=lambda j: abs(row_t[j] - t), default=None)
             if best is None or abs(row_t[best] - t) > TIME_TOLERANCE:
                 raise DetectorError(f"{path}: no annotation row at t = {t:.6f} s")
-            out.append(to_detections(rows[order[best]], rec.width, rec.height, f"{path} t={t:.3f}"))
+            where = f"{path} t={t:.3f}"
+            out.append(to_detections(rows[order[best]], rec.width, rec.height, where, self.options.min_height_px))
         return out
 
 
@@ -68,17 +85,20 @@ def read_annotations(path) -> list[dict]:
     return rows
 
 
-def _boxes(items: list, where: str) -> np.ndarray:
+def _boxes(items: list, where: str, min_height: float) -> np.ndarray:
     boxes = [it["box"] for it in items if it.get("box") is not None]
     arr = np.asarray(boxes, dtype=np.float64).reshape(-1, 4) if boxes else np.zeros((0, 4))
     if len(arr) and not np.all(arr[:, 2:] >= arr[:, :2]):
         raise DetectorError(f"{where}: boxes must be [x0, y0, x1, y1] with x1 ≥ x0 and y1 ≥ y0")
-    return arr
+    return arr[arr[:, 3] - arr[:, 1] >= min_height]
 
 
-def to_detections(row: dict, width: int, height: int, where: str = "annotation") -> Detections:
-    persons = _boxes(row.get("persons") or [], where)
-    lights = _boxes(row.get("lights") or [], where)
+def to_detections(
+    row: dict, width: int, height: int, where: str = "annotation", min_height_px: float = 0.0
+) -> Detections:
+    """One annotation row → Detections (score 1 each), keeping boxes at least `min_height_px` tall."""
+    persons = _boxes(row.get("persons") or [], where, min_height_px)
+    lights = _boxes(row.get("lights") or [], where, min_height_px)
     crossing = row.get("crossing")
     return Detections(
         width,
