@@ -1,4 +1,4 @@
-"""The Kalman fusion against ground truth, with the simulator's phone-GPS noise model (white noise + a drifting
+"""The Kalman fusion against ground truth, with the simulator's phone-GPS receiver (white noise + a drifting
 Gauss–Markov bias, 1 Hz, dropouts) and a drifting, mis-scaled odometry."""
 
 import math
@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from citywalker.deploy.fusion import FusedEstimator, GpsEstimator, OdometryEstimator, Sensors, build_estimator
+from citywalker.deploy.fusion import FusedEstimator, GpsEstimator, Sensors, build_estimator
 from citywalker.geometry import GeoReference, wrap_angle
 
 GEO = GeoReference(40.7306, -73.9866)
@@ -21,8 +21,12 @@ class Fix:
     accuracy: float | None
 
 
-def walk(seconds=300.0, dt=0.1, seed=0, sigma=2.5, bias_sigma=2.0, bias_tau=60.0, dropout=0.05):
-    """Truth, odometry, GPS fixes and compass readings of a 1 m/s walk with turns."""
+def walk(seconds=300.0, dt=0.1, seed=0):
+    """Truth, odometry, GPS fixes (the simulator's receiver model, default settings) and compass readings of a
+    1 m/s walk with turns."""
+    from citywalker.sim.config import GpsConfig
+    from citywalker.sim.gps import GpsModel
+
     rng = np.random.default_rng(seed)
     n = int(seconds / dt)
     h = 0.7 + np.cumsum(0.25 * np.sin(np.arange(n) * dt / 9.0) * dt)
@@ -31,50 +35,50 @@ def walk(seconds=300.0, dt=0.1, seed=0, sigma=2.5, bias_sigma=2.0, bias_tau=60.0
     oh = h - h[0] + np.arange(n) * dt * math.radians(0.3)
     step = np.r_[0.0, np.linalg.norm(np.diff(xy, axis=0), axis=1)] * 1.03
     oxy = np.cumsum(np.stack([np.sin(oh), np.cos(oh)], 1) * step[:, None], axis=0)
-    fixes, bias, fix = [], np.zeros(2), None
-    a = math.exp(-1.0 / bias_tau)
+    gps = GpsModel(GpsConfig(), GEO, rng)  # white 2.5 m + Gauss–Markov bias 2 m / 60 s, 1 Hz, 5 % dropouts
+    fixes, fix = [], None
     for i in range(n):
-        if i % 10 == 0:
-            bias = a * bias + rng.normal(0, bias_sigma * math.sqrt(1 - a * a), 2)
-            if rng.random() >= dropout or fix is None:
-                z = xy[i] + bias + rng.normal(0, sigma, 2)
-                lat, lon = GEO.to_latlon(z)
-                fix = Fix(i * dt, lat, lon, 2.45 * math.hypot(sigma, bias_sigma) / math.sqrt(2))
+        fix = gps.update(i * dt, xy[i]) or fix
         fixes.append(fix)
     compass = wrap_angle(h + rng.normal(0, math.radians(8), n))
     return xy, h, oxy, oh, fixes, compass
 
 
 def run(estimator, data, dt=0.1):
+    """Estimates (N, 3) east, north, heading; NaN before the first fix."""
     xy, h, oxy, oh, fixes, compass = data
     out = []
     for i in range(len(xy)):
         p = estimator.update(Sensors(i * dt, fixes[i], (oxy[i, 0], oxy[i, 1], oh[i]), float(compass[i])))
-        out.append([p.east, p.north, p.heading])
+        out.append([np.nan] * 3 if p is None else [p.east, p.north, p.heading])
     return np.array(out)
 
 
 def errors(est, xy, lag=40):
     """RMSE of positions, and of the 4-s displacements (what the policy's history sees), metres."""
     abs_err = np.linalg.norm(est[:, :2] - xy, axis=1)
-    rel = (est[lag:, :2] - est[:-lag, :2]) - (xy[lag:] - xy[:-lag])
-    return math.sqrt((abs_err**2).mean()), math.sqrt((np.linalg.norm(rel, axis=1) ** 2).mean())
+    rel = np.linalg.norm((est[lag:, :2] - est[:-lag, :2]) - (xy[lag:] - xy[:-lag]), axis=1)
+    return math.sqrt(np.nanmean(abs_err**2)), math.sqrt(np.nanmean(rel**2))
 
 
 def test_fusion_beats_raw_gps_with_the_sim_noise_model():
-    data = walk()
-    xy, h = data[0], data[1]
-    gps_abs, gps_rel = errors(run(GpsEstimator(GEO), data), xy)
-    fused = run(FusedEstimator(GEO), data)
-    fus_abs, fus_rel = errors(fused, xy)
-    odo_abs, _ = errors(run(OdometryEstimator(GEO), data), xy)
+    res = {"gps": [], "fused": [], "odometry": []}
+    heading_errs = []
+    for seed in range(3):  # the GPS bias drifts over a minute: average a few walks
+        data = walk(seed=seed)
+        xy, h = data[0], data[1]
+        for name in res:
+            est = run(build_estimator(name, GEO), data)
+            res[name].append(errors(est, xy))
+            if name == "fused":
+                heading_errs.append(np.degrees(np.nanmean(np.abs(wrap_angle(est[100:, 2] - h[100:])))))
+    (gps_abs, gps_rel), (fus_abs, fus_rel), (odo_abs, _) = (np.mean(res[k], axis=0) for k in res)
     # raw GPS wanders by metres; the fused history is nearly as smooth as odometry and stays anchored
     assert gps_abs > 3.0 and gps_rel > 3.0
     assert fus_abs < 0.75 * gps_abs
-    assert fus_rel < 0.25 * gps_rel
+    assert fus_rel < 0.2 * gps_rel
     assert fus_abs < odo_abs  # odometry alone drifts away over 300 m
-    heading_err = np.abs(wrap_angle(fused[:, 2] - h))
-    assert np.degrees(heading_err[100:]).mean() < 5.0
+    assert max(heading_errs) < 5.0
 
 
 def test_a_gps_jump_is_gated_then_accepted_if_it_persists():

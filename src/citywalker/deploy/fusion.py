@@ -46,7 +46,7 @@ class Pose:
 
 
 class GpsFixLike(Protocol):
-    """Any fix with `t` (seconds), `lat`, `lon` (degrees) and `accuracy` (metres, 95 % radius, or None)."""
+    """Any fix with `t` (seconds), `lat`, `lon` (degrees), `accuracy` (metres, ~68 % radius, or None)."""
 
     t: float
     lat: float
@@ -160,7 +160,8 @@ class FusionConfig:
     odometry_noise: fraction of the distance travelled, per-axis σ of the odometry position error.
     odometry_floor: metres, per-axis σ added every prediction (slip while turning on the spot).
     bias_drift: radians per √second, random walk of the odometry-to-world rotation.
-    accuracy_to_sigma: a fix's accuracy (95 % radius, W3C) × this = per-axis σ; 1 / 2.45 for 2-D Gaussian.
+    accuracy_to_sigma: a fix's accuracy × this = per-axis σ; phones (and the simulator) report the 68 % radius,
+        1.515 σ for a 2-D Gaussian (the W3C text says 95 %, i.e. 2.45 σ: set 1 / 2.45 for such receivers).
     default_gps_sigma: metres, σ of a fix that reports no accuracy.
     gps_floor: metres, the smallest σ a fix is trusted with.
     compass_sigma: radians, σ of a compass reading.
@@ -171,7 +172,7 @@ class FusionConfig:
     odometry_noise: float = 0.03
     odometry_floor: float = 0.01
     bias_drift: float = 0.01
-    accuracy_to_sigma: float = 1 / 2.45
+    accuracy_to_sigma: float = 1 / 1.515
     default_gps_sigma: float = 5.0
     gps_floor: float = 0.5
     compass_sigma: float = math.radians(10.0)

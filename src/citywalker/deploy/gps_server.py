@@ -63,7 +63,7 @@ class PhoneFix:
         t: seconds (server `time.time()`) when the fix arrived — the runtime's clock.
         timestamp: seconds since the Unix epoch when the phone took the fix (W3C `position.timestamp` / 1000).
         lat, lon: WGS-84 degrees.
-        accuracy: metres, 95 % confidence radius of (lat, lon) (W3C definition).
+        accuracy: metres, confidence radius of (lat, lon) as the browser reports it (phones: ~68 %).
         altitude, altitude_accuracy: metres or None.
         heading: degrees clockwise from true north of the direction of travel, or None (phone not moving).
         speed: m/s or None.
@@ -402,10 +402,15 @@ class GpsServer:
             self.log.close()
 
     def run(self, on_ready=None) -> None:
-        """Serve until interrupted (Ctrl-C); `on_ready(self)` is called once listening."""
+        """Serve until interrupted (Ctrl-C or SIGTERM); `on_ready(self)` is called once listening."""
+        import signal
+
         loop = asyncio.new_event_loop()
         try:
             loop.run_until_complete(self._serve())
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                with contextlib.suppress(NotImplementedError, RuntimeError):
+                    loop.add_signal_handler(sig, loop.stop)
             if on_ready:
                 on_ready(self)
             loop.run_forever()

@@ -96,7 +96,7 @@ def check_pose_goal(t: float, pose: Pose, goal: np.ndarray, max_age: float) -> n
 
 
 class _TimeOrder:
-    """Refuses times that do not increase."""
+    """Refuses times that do not increase; `check` first, `commit` once the whole input is accepted."""
 
     def __init__(self, what: str):
         self.what, self.last = what, -math.inf
@@ -104,6 +104,8 @@ class _TimeOrder:
     def check(self, t: float) -> None:
         if t <= self.last:
             raise NavigatorInputError(f"{self.what} time {t:.3f} s is not after the previous one ({self.last:.3f} s)")
+
+    def commit(self, t: float) -> None:
         self.last = t
 
 
@@ -191,9 +193,10 @@ class Navigator:
         metres east/north → `Plan` (waypoints in metres, agent frame at `pose`)."""
         check_frame(frame)
         g = check_pose_goal(t, pose, goal, self.max_pose_age)
+        self._frames.check(t)
         if pose.t < self._last_pose_t:
             raise NavigatorInputError(f"pose time {pose.t:.3f} s goes back (previous {self._last_pose_t:.3f} s)")
-        self._frames.check(t)
+        self._frames.commit(t)
         self.features.append((t, self._encode(frame)))
         if pose.t > self._last_pose_t:
             self.positions.append((pose.t, pose.xy))
@@ -222,6 +225,7 @@ class StraightPlanner:
         check_frame(frame)
         g = check_pose_goal(t, pose, goal, self.max_pose_age)
         self._frames.check(t)
+        self._frames.commit(t)
         rel = to_agent_frame(g, pose.xy, pose.heading)
         d = float(np.linalg.norm(rel))
         steps = np.minimum(np.arange(1, HORIZON + 1) * self.step_length, d)
