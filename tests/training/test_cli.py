@@ -12,8 +12,8 @@ SMALL = [
     "model.width=32",
     "model.depth=1",
     "model.ff_dim=64",
-    "data.synthetic_train=128",
-    "data.synthetic_val=32",
+    "synthetic.train=128",
+    "synthetic.val=32",
     "trainer.max_epochs=1",
     "trainer.logger=none",
 ]
@@ -25,7 +25,7 @@ def test_train_then_finetune(tmp_path, capsys):
     assert f"→ {out / 'last.ckpt'}" in capsys.readouterr().out
     ft_yaml = tmp_path / "ft.yaml"
     ft_yaml.write_text(
-        "data: {source: synthetic, batch_size: 16, synthetic_train: 64, synthetic_val: 16}\n"
+        "synthetic: {train: 64, val: 16, batch_size: 16}\n"
         "optim: {lr: 5.0e-5}\ntrainer: {max_epochs: 1, logger: none, precision: bf16-mixed}\n"
     )
     ft = tmp_path / "ft"

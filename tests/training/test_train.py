@@ -25,7 +25,7 @@ def _val_error(policy, ds):
 
 
 def test_loss_falls_and_beats_constant_velocity(tiny_cfg):
-    cfg = tiny_cfg("learn", "trainer.max_epochs=4", "data.synthetic_train=512")
+    cfg = tiny_cfg("learn", "trainer.max_epochs=4", "synthetic.train=512")
     held_out = SyntheticNavigation(256, 32, seed=1234)
     untrained = build_module(cfg)
     with torch.no_grad():
@@ -90,7 +90,7 @@ def test_raw_frames_with_encoder_in_the_loop(tiny_cfg):
     ds = SyntheticNavigation(4, 32, seed=0, frames=32)
     frames = {k: v for k, v in ds.data.items() if not k.endswith("_features")}
     feats = dict(frames)
-    feats["obs_features"] = torch.stack([enc(ds.data["obs_frames"][:, i]) for i in range(5)], 1)
+    feats["obs_features"] = torch.stack([enc(ds.data["frames"][:, i]) for i in range(5)], 1)
     feats["future_features"] = torch.stack([enc(ds.data["future_frames"][:, i]) for i in range(5)], 1)
     module.log = lambda *a, **k: None
     with torch.no_grad():
@@ -114,7 +114,7 @@ def test_shipped_configs_load_and_refuse_typos(tmp_path):
     with pytest.raises(ConfigError, match=r"bad.yaml.*wieght_decay"):
         load_train_config(bad)
     with pytest.raises(ConfigError, match="precision"):
-        load_train_config(None, ["trainer.precision=fp8", "data.root=x"])
+        load_train_config(None, ["trainer.precision=fp8", "data.datasets=[x]"])
 
 
 def test_synthetic_datamodule_order_is_seeded():

@@ -42,7 +42,7 @@ def register(sub) -> None:
         sub,
         "finetune",
         help="fine-tune a trained or imported policy (model and encoder come from the checkpoint)",
-        example="citywalker finetune configs/finetune.yaml --from runs/citywalker_2000h/last.ckpt data.root=DATA",
+        example="citywalker finetune configs/finetune.yaml 'data.datasets=[DATA]' --from RUN/last.ckpt",
     )
     _common(p)
     p.add_argument("--from", dest="init_from", required=True, help="starting policy checkpoint")

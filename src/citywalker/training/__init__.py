@@ -4,7 +4,7 @@
 """
 
 from citywalker.training.config import TrainConfig, TrainerConfig, load_train_config
-from citywalker.training.data import DataConfig
+from citywalker.training.data import DataConfig, SyntheticConfig
 from citywalker.training.fit import TrainResult, train
 from citywalker.training.losses import LossConfig, policy_losses
 from citywalker.training.module import CityWalkerLightning, OptimConfig
@@ -14,6 +14,7 @@ __all__ = [
     "DataConfig",
     "LossConfig",
     "OptimConfig",
+    "SyntheticConfig",
     "TrainConfig",
     "TrainResult",
     "TrainerConfig",

@@ -14,7 +14,7 @@ from typing import Literal
 from citywalker.config import load_config
 from citywalker.models.checkpoint import EncoderConfig
 from citywalker.models.citywalker import ModelConfig
-from citywalker.training.data import DataConfig
+from citywalker.training.data import DataConfig, SyntheticConfig
 from citywalker.training.losses import LossConfig
 from citywalker.training.module import OptimConfig
 
@@ -64,7 +64,9 @@ class TrainConfig:
         output_dir: run folder: config.yaml, checkpoints/, logs/.
         model: the network's size (fine-tuning takes it from the starting checkpoint).
         encoder: the frozen image encoder whose cached features the run reads.
-        data: which samples, how many, how batched.
+        data: the datasets, splits, sampling and batching (`citywalker.dataset.datamodule.DataConfig`; its
+            `features` follows the encoder).
+        synthetic: train on the synthetic task instead of datasets (then `data.datasets` must be empty).
         loss: loss weights.
         optim: optimiser and schedule.
         trainer: devices, precision, epochs, logging.
@@ -74,9 +76,16 @@ class TrainConfig:
     model: ModelConfig = field(default_factory=ModelConfig)
     encoder: EncoderConfig = field(default_factory=EncoderConfig)
     data: DataConfig = field(default_factory=DataConfig)
+    synthetic: SyntheticConfig | None = None
     loss: LossConfig = field(default_factory=LossConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
     trainer: TrainerConfig = field(default_factory=TrainerConfig)
+
+    def validate(self) -> None:
+        if self.synthetic is not None and self.data.datasets:
+            raise ValueError("give either data.datasets or synthetic, not both")
+        if self.synthetic is None and not self.data.datasets:
+            raise ValueError("data.datasets is empty: name the dataset folders to train on (or use synthetic)")
 
 
 def load_train_config(path: str | Path | None, overrides: list[str] | None = None) -> TrainConfig:

@@ -1,47 +1,66 @@
-"""Where training samples come from: the dataset's feature cache, or the synthetic task (smoke tests, demos)."""
+"""Where training samples come from: datasets with a feature cache (`citywalker.dataset`), or the synthetic task.
+
+`TrainConfig.data` is the dataset DataModule's own `DataConfig`; its `features` entry is set from the run's
+encoder (its cache key), so a run always reads the features of the encoder recorded in its checkpoints.
+`TrainConfig.synthetic` replaces the datasets with `citywalker.training.synthetic` (smoke tests, quick demos).
+"""
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
-from typing import Literal
 
 import lightning as L
 
+from citywalker.config import ConfigError
+from citywalker.dataset.datamodule import CityWalkDataModule, DataConfig
+
 
 @dataclass
-class DataConfig:
-    """Training data.
+class SyntheticConfig:
+    """The synthetic task instead of datasets (see `citywalker.training.synthetic`).
 
     Attributes:
-        source: `features` reads samples + cached encoder features of a dataset; `synthetic` generates the
-            task of `citywalker.training.synthetic` (no dataset; for smoke tests and quick demos).
-        root: the dataset folder (source `features`).
-        batch_size: samples per optimiser step and process (paper: 32; fine-tuning 16).
-        num_workers: data-loading worker processes.
-        synthetic_train: number of training samples (source `synthetic`).
-        synthetic_val: number of validation samples (source `synthetic`).
+        train: number of training samples.
+        val: number of validation samples.
+        batch_size: samples per optimiser step and process.
     """
 
-    source: Literal["features", "synthetic"] = "features"
-    root: str = ""
+    train: int = 512
+    val: int = 128
     batch_size: int = 32
-    num_workers: int = 0
-    synthetic_train: int = 512
-    synthetic_val: int = 128
 
     def validate(self) -> None:
-        if self.batch_size < 1 or self.num_workers < 0:
-            raise ValueError(f"batch_size must be ≥ 1 and num_workers ≥ 0, got {self.batch_size}, {self.num_workers}")
-        if self.source == "features" and not self.root:
-            raise ValueError("data.root: the dataset folder is required when data.source is 'features'")
-        if self.source == "synthetic" and (self.synthetic_train < self.batch_size or self.synthetic_val < 1):
-            raise ValueError("synthetic_train must be ≥ batch_size and synthetic_val ≥ 1")
+        if self.batch_size < 1 or self.train < self.batch_size or self.val < 1:
+            raise ValueError(f"need batch_size ≥ 1, train ≥ batch_size, val ≥ 1; got {self}")
 
 
-def build_datamodule(data: DataConfig, encoder_key: str, encoder_dim: int, seed: int) -> L.LightningDataModule:
-    """The LightningDataModule yielding sample dicts (docs/architecture.md) for `data`."""
-    if data.source == "synthetic":
+def data_for_encoder(data: DataConfig, encoder_name: str, encoder_key: str) -> DataConfig:
+    """`data` reading the cache of this encoder; `data.features` may name the encoder, its key, or be left at
+    the default — any other value is a contradiction and refused."""
+    default = DataConfig().features
+    if data.features not in (encoder_name, encoder_key, default):
+        raise ConfigError(
+            f"data.features is {data.features!r} but the run's encoder is {encoder_name!r} ({encoder_key}); "
+            "set the encoder section instead (data.features follows it)"
+        )
+    return dataclasses.replace(data, features=encoder_key)
+
+
+def build_datamodule(
+    data: DataConfig,
+    synthetic: SyntheticConfig | None,
+    encoder_name: str,
+    encoder_key: str,
+    encoder_dim: int,
+    seed: int,
+) -> L.LightningDataModule:
+    """The LightningDataModule yielding sample dicts (docs/architecture.md)."""
+    if synthetic is not None:
         from citywalker.training.synthetic import SyntheticDataModule
 
-        return SyntheticDataModule(data.synthetic_train, data.synthetic_val, encoder_dim, data.batch_size, seed)
-    raise NotImplementedError("data.source 'features' needs citywalker.dataset's feature DataModule")
+        return SyntheticDataModule(synthetic.train, synthetic.val, encoder_dim, synthetic.batch_size, seed)
+    return CityWalkDataModule(data_for_encoder(data, encoder_name, encoder_key))
+
+
+__all__ = ["DataConfig", "SyntheticConfig", "build_datamodule", "data_for_encoder"]

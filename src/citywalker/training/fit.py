@@ -121,10 +121,13 @@ def train(
     """Train (or fine-tune with `init_from`, or continue with `resume`) and return where the results are."""
     out = Path(cfg.output_dir)
     L.seed_everything(cfg.trainer.seed, workers=True, verbose=False)
-    module = build_module(cfg, encoder)
+    frames = cfg.synthetic is None and cfg.data.inputs == "frames"  # the reference's way: encoder in the loop
+    module = build_module(cfg, encoder, with_encoder=frames)
     if init_from is not None:
         load_initial_weights(module, init_from)
-    dm = datamodule or build_datamodule(cfg.data, module.encoder_key, module.model.encoder_dim, cfg.trainer.seed)
+    dm = datamodule or build_datamodule(
+        cfg.data, cfg.synthetic, cfg.encoder.name, module.encoder_key, module.model.encoder_dim, cfg.trainer.seed
+    )
     dm = SeededData(dm, cfg.trainer.seed)
     world = cfg.trainer.devices * cfg.trainer.num_nodes
     strategy = "auto"

@@ -2,7 +2,7 @@
 
 Batches are dicts (docs/architecture.md): `obs_features` (B, 5, D), `future_features` (B, 5, D), `coords`
 (B, 6, 2), `waypoints` (B, 5, 2), `arrival` (B,). With a frozen encoder attached (`encoder=`), batches may carry
-raw frames instead — `obs_frames` / `future_frames` (B, 5, 3, H, W) RGB in [0, 1] — encoded on the fly (the
+raw frames instead — `frames` / `future_frames` (B, 5, 3, H, W) RGB in [0, 1] — encoded on the fly (the
 reference's way; slow, kept for comparison and for data without a feature cache).
 
 Every checkpoint carries the policy entry of `citywalker.models.checkpoint` (model and encoder config, encoder
@@ -82,9 +82,10 @@ class CityWalkerLightning(L.LightningModule):
     def _features(self, batch: dict[str, torch.Tensor], key: str) -> torch.Tensor:
         if f"{key}_features" in batch:
             return batch[f"{key}_features"].float()
-        frames = batch.get(f"{key}_frames")
+        frames_key = "frames" if key == "obs" else f"{key}_frames"
+        frames = batch.get(frames_key)
         if frames is None or self.encoder is None:
-            raise KeyError(f"batch has neither {key}_features nor ({key}_frames with an encoder attached)")
+            raise KeyError(f"batch has neither {key}_features nor ({frames_key} with an encoder attached)")
         enc = self.encoder.to(frames.device)
         b, t = frames.shape[:2]
         return enc(frames.reshape(b * t, *frames.shape[2:])).reshape(b, t, -1)

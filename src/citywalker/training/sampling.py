@@ -5,7 +5,9 @@ hook cannot fix the order, and it does not restore loader state when resuming fr
 Instead `ResumableLoader` counts its epochs and shuffles with a permutation drawn from (seed, epoch), split
 between DDP ranks; `SeededData` wraps any LightningDataModule, rebuilds its training loader that way, and keeps
 the epoch count in the datamodule state that Lightning saves in every checkpoint and restores first — so a
-resumed run sees the batches the uninterrupted run would have seen.
+resumed run sees the batches the uninterrupted run would have seen. Items that draw randomness (training samples
+draw target, arrival and noise anew) draw it from torch's generator seeded by (seed, epoch, index), in the main
+process or a worker alike, so their content is reproducible too.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ from typing import Any
 
 import lightning as L
 import torch
-from torch.utils.data import DataLoader, Sampler
+from torch.utils.data import DataLoader, Dataset, Sampler
 
 
 def mix_seed(*parts: int) -> int:
@@ -46,17 +48,34 @@ class EpochPermutation(Sampler[int]):
         return self.n // self.world_size
 
 
+class EpochSeededItems(Dataset):
+    """`inner[i]` drawn with torch's global generator seeded from (seed, epoch, i), restored afterwards."""
+
+    def __init__(self, inner: Dataset, seed: int):
+        self.inner, self.seed, self.epoch = inner, seed, 0
+
+    def __len__(self) -> int:
+        return len(self.inner)
+
+    def __getitem__(self, i: int):
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(mix_seed(self.seed, 5, self.epoch, i))
+            return self.inner[i]
+
+
 class ResumableLoader(DataLoader):
     """A shuffling DataLoader whose order and worker seeds depend only on (seed, epoch); stateful for resume."""
 
     def __init__(self, dataset, *, seed: int, rank: int = 0, world_size: int = 1, epoch: int = 0, **kwargs: Any):
         self._order = EpochPermutation(len(dataset), seed, rank, world_size)
+        self._items = EpochSeededItems(dataset, seed)
         self._seed = seed
         self.epochs = epoch  # epochs started so far: the next iteration uses this epoch's order
-        super().__init__(dataset, sampler=self._order, **kwargs)
+        kwargs["persistent_workers"] = False  # workers must be restarted to see the new epoch
+        super().__init__(self._items, sampler=self._order, **kwargs)
 
     def __iter__(self):
-        self._order.epoch = self.epochs
+        self._order.epoch = self._items.epoch = self.epochs
         self.generator = torch.Generator().manual_seed(mix_seed(self._seed, 2, self.epochs))  # worker seeds
         self.epochs += 1
         return super().__iter__()
@@ -92,7 +111,6 @@ class SeededData(L.LightningDataModule):
             num_workers=dl.num_workers,
             collate_fn=dl.collate_fn,
             pin_memory=dl.pin_memory,
-            persistent_workers=dl.persistent_workers,
             worker_init_fn=dl.worker_init_fn,
         )
         return self._loader

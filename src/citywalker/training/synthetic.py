@@ -51,7 +51,7 @@ class SyntheticNavigation(Dataset):
         }
         if frames is not None:  # raw frames (for the encoder-in-the-loop benchmark): noise images
             g = torch.Generator().manual_seed(seed)
-            self.data["obs_frames"] = torch.rand(n, 5, 3, frames, frames, generator=g)
+            self.data["frames"] = torch.rand(n, 5, 3, frames, frames, generator=g)
             self.data["future_frames"] = torch.rand(n, 5, 3, frames, frames, generator=g)
         self.n = n
 
