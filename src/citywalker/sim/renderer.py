@@ -423,7 +423,7 @@ class Renderer:
             raise RuntimeError("render a frame before asking for its depth")
         fbo = self._last_fbo
         w, h = fbo.size
-        raw = fbo.read(attachment=-1, dtype="f4", alignment=1)
+        raw = fbo.read(components=1, attachment=-1, dtype="f4", alignment=1)
         d = np.frombuffer(raw, np.float32).reshape(h, w)[::-1]
         return depth_from_buffer(d)
 

@@ -1,0 +1,405 @@
+"""Recording jobs: web-style walking (and driving) videos with ground truth, and expert robot runs as a dataset.
+
+`record_walks` writes, per video `<stem>` (a fresh city, light, fog, crowd and walker each):
+```
+<out>/videos/<stem>.mp4               H.264, 30 fps by default (t = frame index / fps)
+<out>/videos/<stem>.intrinsics.json   {"fx", "fy", "cx", "cy"} pixels (read by `citywalker label`)
+<out>/gt/<stem>.tum                   camera-to-world per frame, OpenCV axes, t in seconds of the video
+<out>/annotations/<stem>.jsonl        one row per frame (persons, lights, crossing), see sim.annotate
+<out>/meta/<stem>.json                city seed, look, walker parameters
+```
+The video is renamed into place last, so an existing video means a whole recording; a re-run skips those.
+
+`record_expert` writes a `citywalker.dataset` of kind "expert": one clip per route (scenarios cycled), the video
+inside the dataset, poses = ground truth at the pose rate, GPS fixes from the GPS model, annotations per pose row.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path as FsPath
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from citywalker.atomic import atomic_write_json, atomic_write_text
+from citywalker.config import to_dict
+from citywalker.dataset.format import ClipRecord, DatasetInfo, DatasetWriter, Intrinsics
+from citywalker.sim.annotate import annotate_frame
+from citywalker.sim.camera import camera_pose, intrinsics_of
+from citywalker.sim.config import CameraConfig, LookConfig, SimConfig
+from citywalker.sim.crowd import Crowd
+from citywalker.sim.drivers import CarDriver, HeadRig, PathFollower
+from citywalker.sim.gps import GpsModel, gps_csv
+from citywalker.sim.planner import SCENARIOS, Path, RoutePlanner
+from citywalker.sim.renderer import Renderer
+from citywalker.sim.textures import load as load_textures
+from citywalker.sim.video_out import open_video
+from citywalker.sim.world import World
+from citywalker.trajectory import Trajectory, write_tum
+
+WALK_SPEED = (1.15, 1.5)
+EYE_HEIGHT = (1.55, 1.72)
+CAR_HEIGHT_M = 1.35
+
+
+@dataclass
+class Scene:
+    """A city with its planner, crowd and renderer: built once, used for many frames."""
+
+    cfg: SimConfig
+    world: World = field(init=False)
+    planner: RoutePlanner = field(init=False)
+    crowd: Crowd = field(init=False)
+    renderer: Renderer = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.world = World.generate(self.cfg.city, self.cfg.seed)
+        self.planner = RoutePlanner(self.world)
+        self.crowd = Crowd(self.world, self.planner, 0.1)
+        self.renderer = Renderer(self.world, self.cfg.look, load_textures(self.cfg.look.textures, self.cfg.seed))
+
+    def close(self) -> None:
+        self.renderer.release()
+
+
+def random_look(rng: np.random.Generator, textures: str = "procedural") -> LookConfig:
+    """Web-video variety: time of day 7–19 h, fog from clear to hazy."""
+    fog = float(rng.choice([0.002, 0.004, 0.006, 0.009, 0.014]))
+    return LookConfig(time_of_day_h=round(float(rng.uniform(7.0, 19.0)), 2), fog_density=fog, textures=textures)
+
+
+def intrinsics_json(k: Intrinsics) -> dict[str, float]:
+    return {"fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy}
+
+
+# ------------------------------------------------------------------------------------------------ walks
+
+
+@dataclass
+class WalkJob:
+    """What `citywalker sim record-walks` records."""
+
+    out: FsPath
+    hours: float
+    seed: int = 0
+    width: int = 640
+    height: int = 360
+    fps: int = 30
+    hfov_deg: float = CameraConfig().hfov_deg
+    clip_minutes: float = 10.0
+    driving_fraction: float = 0.0
+    pedestrians: tuple[int, int] = (20, 220)
+    textures: str = "procedural"
+
+    def videos(self) -> list[dict[str, Any]]:
+        """The planned videos: stem, kind (walk | drive), duration and seed of each, drawn from `seed`."""
+        total = self.hours * 3600.0
+        clip = self.clip_minutes * 60.0
+        n = max(1, int(math.ceil(total / clip - 1e-9)))
+        rng = np.random.default_rng(np.random.SeedSequence([self.seed, 0xA1C]))
+        n_drive = int(round(n * self.driving_fraction))
+        drive = set(rng.permutation(n)[:n_drive].tolist())
+        out = []
+        for i in range(n):
+            kind = "drive" if i in drive else "walk"
+            dur = min(clip, total - i * clip)
+            out.append(
+                {
+                    "stem": f"{kind}_{self.seed}_{i:04d}",
+                    "kind": kind,
+                    "duration_s": round(dur, 3),
+                    "seed": [self.seed, i],
+                }
+            )
+        return out
+
+
+def _walk_done(out: FsPath, stem: str) -> bool:
+    return all(
+        p.exists()
+        for p in (
+            out / "videos" / f"{stem}.mp4",
+            out / "videos" / f"{stem}.intrinsics.json",
+            out / "gt" / f"{stem}.tum",
+            out / "annotations" / f"{stem}.jsonl",
+        )
+    )
+
+
+def record_walks(job: WalkJob, progress: bool = True) -> list[dict[str, Any]]:
+    """Record every planned video that is not already whole; returns one summary per video."""
+    out = FsPath(job.out)
+    summaries = []
+    for spec in job.videos():
+        if _walk_done(out, spec["stem"]):
+            summaries.append({**spec, "skipped": True})
+            continue
+        summaries.append(record_walk_video(job, spec, progress))
+    return summaries
+
+
+def record_walk_video(job: WalkJob, spec: dict[str, Any], progress: bool = True) -> dict[str, Any]:
+    """One walking (or driving) video with its ground truth and annotations (see the module docstring)."""
+    out = FsPath(job.out)
+    stem = spec["stem"]
+    rng = np.random.default_rng(np.random.SeedSequence(spec["seed"]))
+    city_seed = int(rng.integers(0, 2**31 - 1))
+    n_peds = int(rng.integers(job.pedestrians[0], job.pedestrians[1] + 1))
+    cam = CameraConfig(width=job.width, height=job.height, hfov_deg=job.hfov_deg, height_m=1.6)
+    cfg = SimConfig(seed=city_seed, camera=cam, look=random_look(rng, job.textures), pedestrians=n_peds)
+    cfg.validate()
+    scene = Scene(cfg)
+    world, crowd = scene.world, scene.crowd
+    k = intrinsics_of(cam)
+    dt = 1.0 / job.fps
+    n_frames = int(round(spec["duration_s"] * job.fps))
+    crowd.reset()
+    crowd.spawn(rng, n_peds)
+    meta: dict[str, Any] = {
+        "kind": spec["kind"],
+        "city_seed": city_seed,
+        "look": to_dict(cfg.look),
+        "pedestrians": n_peds,
+    }
+    if spec["kind"] == "walk":
+        speed = float(rng.uniform(*WALK_SPEED))
+        start = list(scene.planner.edges)[int(rng.integers(0, len(scene.planner.edges)))]
+        n_edges = int(spec["duration_s"] * speed / 25.0) + 8
+        nodes = scene.planner.random_walk(rng, start, n_edges)
+        path = scene.planner.path_through(nodes)
+        crowd.spawn_along(rng, Path(path.points[: min(len(path.points), 6)]), int(n_peds * 0.1))
+        follower = PathFollower(world, crowd, path, speed, 0.3, preferred_offset=float(rng.uniform(-0.5, 0.5)))
+        rig = HeadRig(rng, float(rng.uniform(*EYE_HEIGHT)), pitch_deg=float(rng.uniform(-8.0, -1.0)))
+        meta.update({"speed": speed, "eye_height": rig.eye, "route_length": path.length})
+    else:
+        car = CarDriver(world, rng, speed=float(rng.uniform(7.0, 11.0)))
+        meta.update({"speed": car.speed, "camera_height": CAR_HEIGHT_M})
+    times, poses, rows = [], [], []
+    video = out / "videos" / f"{stem}.mp4"
+    try:
+        with open_video(video, job.width, job.height, job.fps) as writer:
+            for i in tqdm(range(n_frames), desc=stem, unit="frame", disable=not progress, leave=False):
+                t = i * dt
+                if spec["kind"] == "walk":
+                    before = follower.pos.copy()
+                    follower.plan(t)
+                    crowd.step(t, dt, rng)
+                    follower.update(dt)
+                    moved = float(np.hypot(*(follower.pos - before)))
+                    x, y = follower.pos
+                    pose = rig.pose(t, x, y, world.ground_z(x, y), follower.heading, moved, dt)
+                    agent_xy = follower.pos
+                else:
+                    car.step(t, dt)
+                    crowd.step(t, dt, rng)
+                    x, y = car.pos
+                    vib = 0.004 * math.sin(2 * math.pi * 7.3 * t)
+                    pose = camera_pose(x, y, CAR_HEIGHT_M + vib, car.heading, math.radians(-2.0))
+                    agent_xy = car.pos
+                people = crowd.instances(world)
+                frame = scene.renderer.render(pose, k, job.width, job.height, t, people)
+                rows.append(
+                    annotate_frame(world, t, pose, k, job.width, job.height, people, scene.renderer.depth(), agent_xy)
+                )
+                writer.write(frame)
+                times.append(t)
+                poses.append(pose)
+            write_tum(out / "gt" / f"{stem}.tum", Trajectory(np.array(times), np.array(poses)))
+            atomic_write_text(out / "annotations" / f"{stem}.jsonl", "".join(json.dumps(r) + "\n" for r in rows))
+            atomic_write_json(out / "videos" / f"{stem}.intrinsics.json", intrinsics_json(k))
+            atomic_write_json(out / "meta" / f"{stem}.json", meta)
+    finally:
+        scene.close()
+    return {**spec, "frames": n_frames, **meta}
+
+
+# ------------------------------------------------------------------------------------------------ expert
+
+
+def parse_splits(text: str, n_default: int | None) -> list[tuple[str, float]]:
+    """`train=0.8,val=0.1,test=0.1` (fractions) or `train=20,test=5` (counts) → [(split, amount)]."""
+    out = []
+    for part in text.split(","):
+        if "=" not in part:
+            raise ValueError(f"--splits {text!r}: expected name=amount pairs, e.g. train=0.8,test=0.2")
+        name, val = part.split("=", 1)
+        name = name.strip()
+        if name not in ("train", "val", "test"):
+            raise ValueError(f"--splits: unknown split {name!r} (train, val, test)")
+        try:
+            out.append((name, float(val)))
+        except ValueError:
+            raise ValueError(f"--splits: {val!r} is not a number") from None
+    return out
+
+
+def assign_splits(n: int, splits: list[tuple[str, float]], seed: int) -> list[str]:
+    """Split names for clips 0..n−1: fractions (summing to ≤ 1, rest to train) or counts; drawn with `seed`."""
+    amounts = [a for _, a in splits]
+    if all(a <= 1.0 for a in amounts) and not all(float(a).is_integer() and a >= 1 for a in amounts):
+        counts = [int(math.floor(a * n + 1e-9)) for a in amounts]
+    else:
+        counts = [int(a) for a in amounts]
+    if sum(counts) > n:
+        raise ValueError(f"splits ask for {sum(counts)} clips but only {n} are recorded")
+    names: list[str] = []
+    for (name, _), c in zip(splits, counts, strict=True):
+        names += [name] * c
+    names += [splits[0][0] if splits[0][0] == "train" else "train"] * (n - len(names))
+    perm = np.random.default_rng(np.random.SeedSequence([seed, 0x5B1])).permutation(n)
+    return [names[int(i)] for i in np.argsort(perm)]
+
+
+@dataclass
+class ExpertJob:
+    """What `citywalker sim record-expert` records."""
+
+    out: FsPath
+    clips: int = 12
+    seed: int = 0
+    splits: str = "train=0.7,val=0.1,test=0.2"
+    width: int = 640
+    height: int = 360
+    fps: int = 15
+    pose_hz: float = 5.0
+    camera_height_m: float = 0.5
+    hfov_deg: float = CameraConfig().hfov_deg
+    speed_mps: float = 1.1
+    clips_per_city: int = 6
+    pedestrians: tuple[int, int] = (30, 200)
+    textures: str = "procedural"
+
+    def validate(self) -> None:
+        ratio = self.fps / self.pose_hz
+        if abs(ratio - round(ratio)) > 1e-9 or ratio < 1:
+            raise ValueError(f"fps ({self.fps}) must be a whole multiple of the pose rate ({self.pose_hz} Hz)")
+        if self.clips < 1:
+            raise ValueError("clips must be ≥ 1")
+
+
+def record_expert(job: ExpertJob, progress: bool = True) -> dict[str, Any]:
+    """Record `job.clips` expert runs into the dataset at `job.out` (resumable); returns a summary."""
+    job.validate()
+    splits = assign_splits(job.clips, parse_splits(job.splits, job.clips), job.seed)
+    geo = World.generate(SimConfig().city, 0).geo
+    cfg_dict = {k: (str(v) if isinstance(v, FsPath) else v) for k, v in to_dict(job).items()}
+    writer = DatasetWriter(
+        job.out, DatasetInfo(kind="expert", pose_rate_hz=job.pose_hz, geo_reference=[geo.lat, geo.lon], config=cfg_dict)
+    )
+    done = failed = skipped = 0
+    scene: Scene | None = None
+    scene_city = -1
+    try:
+        for i in tqdm(range(job.clips), desc="expert clips", unit="clip", disable=not progress):
+            clip_id = f"expert_{job.seed}_{i:04d}"
+            if writer.is_done(clip_id):
+                skipped += 1
+                continue
+            city = i // job.clips_per_city
+            if city != scene_city:
+                if scene is not None:
+                    scene.close()
+                crng = np.random.default_rng(np.random.SeedSequence([job.seed, city, 0xC17]))
+                cam = CameraConfig(job.width, job.height, job.hfov_deg, job.camera_height_m)
+                cfg = SimConfig(seed=int(crng.integers(0, 2**31 - 1)), camera=cam, look=random_look(crng, job.textures))
+                scene = Scene(cfg)
+                scene_city = city
+            ok = _record_expert_clip(job, scene, writer, clip_id, i, splits[i])
+            done += ok
+            failed += not ok
+    finally:
+        if scene is not None:
+            scene.close()
+    return {"clips": job.clips, "recorded": done, "failed": failed, "skipped": skipped, "out": str(job.out)}
+
+
+def _record_expert_clip(
+    job: ExpertJob, scene: Scene, writer: DatasetWriter, clip_id: str, index: int, split: str
+) -> bool:
+    rng = np.random.default_rng(np.random.SeedSequence([job.seed, index, 0xE4]))
+    world, crowd = scene.world, scene.crowd
+    scenario = SCENARIOS[index % len(SCENARIOS)]
+    path = scene.planner.scenario(scenario, rng)
+    crowd.reset()
+    n_peds = int(rng.integers(job.pedestrians[0], job.pedestrians[1] + 1))
+    crowd.spawn(rng, n_peds)
+    crowd.spawn_along(rng, path, 25 if scenario == "crowd" else 4)
+    follower = PathFollower(world, crowd, path, job.speed_mps, 0.3)
+    gps = GpsModel(scene.cfg.gps, world.geo, rng)
+    k = intrinsics_of(scene.cfg.camera)
+    dt = 1.0 / job.fps
+    every = int(round(job.fps / job.pose_hz))
+    timeout = 60.0 + 3.0 * path.length / job.speed_mps
+    pitch = math.radians(float(rng.uniform(-3.0, 2.0)))
+    t_frames, frame_poses, pose_t, pose_rows, rows, fixes = [], [], [], [], [], []
+    video_rel = f"videos/{clip_id}.mp4"
+    i = 0
+    with open_video(writer.root / video_rel, job.width, job.height, job.fps) as vw:
+        while True:
+            t = i * dt
+            if i > 0:
+                follower.plan(t)
+                crowd.step(t, dt, rng)
+                follower.update(dt)
+            x, y = follower.pos
+            shake = 0.003 * math.sin(2 * math.pi * 3.1 * t)
+            pose = camera_pose(x, y, world.ground_z(x, y) + job.camera_height_m + shake, follower.heading, pitch)
+            people = crowd.instances(world)
+            frame = scene.renderer.render(pose, k, job.width, job.height, t, people)
+            fix = gps.update(t, follower.pos)
+            if fix is not None:
+                fixes.append(fix)
+            if i % every == 0:
+                rows.append(
+                    annotate_frame(
+                        world, t, pose, k, job.width, job.height, people, scene.renderer.depth(), follower.pos
+                    )
+                )
+                pose_t.append(t)
+                pose_rows.append(pose)
+            vw.write(frame)
+            t_frames.append(t)
+            frame_poses.append(pose)
+            i += 1
+            if (follower.done and i % every == 1) or t > timeout:
+                break
+    reached = follower.done
+    rec = ClipRecord(
+        id=clip_id,
+        source=video_rel,
+        t_start=0.0,
+        t_end=round(t_frames[-1], 6),
+        width=job.width,
+        height=job.height,
+        fps=float(job.fps),
+        intrinsics=k,
+        kind="expert",
+        split=split,  # type: ignore[arg-type]
+        status="ok" if reached else "failed",
+        error=None if reached else f"the expert did not reach the target within {timeout:.0f} s",
+        counts={"frames": len(t_frames), "poses": len(pose_t), "gps_fixes": len(fixes)},
+    )
+    if not reached:
+        (writer.root / video_rel).unlink(missing_ok=True)
+        writer.write_clip(rec)
+        return False
+    meta = {
+        "producer": {"name": "citywalker.sim", "city_seed": scene.cfg.seed, "look": to_dict(scene.cfg.look)},
+        "scenario": scenario,
+        "route": [list(map(float, p)) for p in world.geo.to_latlon(path.waypoints())],
+        "route_length": path.length,
+        "camera_height_m": job.camera_height_m,
+        "segments": [{"start": 0, "stop": len(pose_t), "end_reason": "end"}],
+    }
+    writer.write_clip(
+        rec,
+        poses=Trajectory(np.array(pose_t), np.array(pose_rows)),
+        meta=meta,
+        gt=Trajectory(np.array(t_frames), np.array(frame_poses)),
+        extra_files={"gps": gps_csv(fixes), "annotations": "".join(json.dumps(r) + "\n" for r in rows)},
+    )
+    return True
