@@ -219,6 +219,10 @@ class DatasetWriter:
             atomic_write_json(info_path, to_dict(self.info))
         self._records = read_clip_records(self.root / "clips.jsonl")
 
+    def record(self, clip_id: str) -> ClipRecord | None:
+        """The clip's current record, or None when it has none yet."""
+        return self._records.get(clip_id)
+
     def is_done(self, clip_id: str) -> bool:
         """A clip is done when its record is `ok` and its pose and meta files exist, or its record is `failed`."""
         rec = self._records.get(clip_id)

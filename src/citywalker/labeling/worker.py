@@ -1,0 +1,140 @@
+"""Label one clip: sample its frames at the pose rate, run the VO backend, and return everything to write.
+
+Runs in a worker process (or a Ray task) and writes nothing: the parent process owns the dataset and renames the
+clip's files into place, so a killed worker never leaves a half clip.
+"""
+
+from __future__ import annotations
+
+import time
+import traceback
+from dataclasses import dataclass, field
+from typing import Any
+
+from citywalker import __version__
+from citywalker.config import to_dict
+from citywalker.dataset.format import ClipRecord, Intrinsics
+from citywalker.labeling.plan import ClipTask
+from citywalker.odometry import ClipSpan, build_backend, scale_intrinsics, working_size
+from citywalker.trajectory import Trajectory
+from citywalker.video import VideoError, sample_frames
+
+_BACKENDS: dict[tuple, Any] = {}  # one backend per process and parameter set, built once
+
+
+@dataclass
+class ClipOutcome:
+    """What the parent writes for one clip; `poses` is None for a failed clip."""
+
+    record: ClipRecord
+    poses: Trajectory | None = None
+    meta: dict[str, Any] | None = None
+    frames: int = 0
+    wall_s: float = 0.0
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class LabelSettings:
+    """Per-job settings a worker needs (picklable)."""
+
+    backend: str
+    backend_params: dict[str, Any]
+    pose_rate_hz: float
+    intrinsics: Intrinsics | None
+    kind: str = "web"
+    decoder_threads: int = 1
+
+
+def _backend(s: LabelSettings):
+    key = (s.backend, tuple(sorted((k, repr(v)) for k, v in s.backend_params.items())))
+    if key not in _BACKENDS:
+        _BACKENDS[key] = build_backend(s.backend, **s.backend_params)
+    return _BACKENDS[key]
+
+
+def label_clip(task: ClipTask, s: LabelSettings) -> ClipOutcome:
+    """Label one planned clip; any failure becomes a failed record with a one-line reason."""
+    t0 = time.perf_counter()
+    info = task.info
+    base = dict(id=task.id, source=str(task.source), t_start=task.t_start, t_end=task.t_end, kind=s.kind)
+    if info is None:
+        return _failed(ClipRecord(**base, width=0, height=0, fps=0.0), task.error or "unreadable source", t0)
+    base["source"] = str(info.path.resolve())
+    k_src, k_origin = info.camera(s.intrinsics)
+    record = ClipRecord(**base, width=info.width, height=info.height, fps=round(info.fps, 6), intrinsics=k_src)
+    try:
+        backend = _backend(s)
+        size = working_size(info.width, info.height, backend.max_width)
+        k = scale_intrinsics(k_src, (info.width, info.height), size)
+        counter = _Counter()
+        frames = (
+            counter.wrap(
+                sample_frames(
+                    info,
+                    s.pose_rate_hz,
+                    task.t_start,
+                    task.t_end,
+                    gray=backend.gray,
+                    size=None if size == (info.width, info.height) else size,
+                    threads=s.decoder_threads,
+                )
+            )
+            if backend.needs_frames
+            else iter(())
+        )
+        result = backend.run(frames, k, ClipSpan(task.id, info.path, task.t_start, task.t_end))
+    except (VideoError, ValueError, FileNotFoundError, RuntimeError) as e:
+        return _failed(record, _one_line(e), t0)
+    except Exception as e:  # a backend bug must not stop the other clips
+        return _failed(record, f"{type(e).__name__}: {_one_line(e)} ({_where(e)})", t0)
+    traj, segments = result.trajectory()
+    n_frames = counter.n if backend.needs_frames else 0
+    if traj is None:
+        why = result.stats.get("reason") or (
+            f"only {n_frames} frame(s) at {s.pose_rate_hz:g} Hz: too short to track"
+            if backend.needs_frames and n_frames < 2
+            else "tracking never started (no parallax or too few features)"
+        )
+        return _failed(record, why, t0, n_frames)
+    seg_dicts = [
+        {**to_dict(g), "t_start": float(traj.t[g.start]), "t_end": float(traj.t[g.stop - 1])} for g in segments
+    ]
+    record.counts = {"frames": n_frames, "poses": len(traj), "segments": len(segments)}
+    meta = {
+        "producer": {"backend": s.backend, "params": backend.params(), "citywalker": __version__},
+        "pose_rate_hz": s.pose_rate_hz,
+        "intrinsics_origin": k_origin,
+        "working_size": list(size),
+        "working_intrinsics": to_dict(k),
+        "segments": seg_dicts,
+        "quality": result.stats,
+        "timing": {"wall_s": round(time.perf_counter() - t0, 3)},
+    }
+    return ClipOutcome(record, traj, meta, n_frames, time.perf_counter() - t0)
+
+
+class _Counter:
+    def __init__(self) -> None:
+        self.n = 0
+
+    def wrap(self, it):
+        for item in it:
+            self.n += 1
+            yield item
+
+
+def _failed(record: ClipRecord, error: str, t0: float, frames: int = 0) -> ClipOutcome:
+    record.status = "failed"
+    record.error = error
+    record.counts = {"frames": frames}
+    return ClipOutcome(record, frames=frames, wall_s=time.perf_counter() - t0)
+
+
+def _one_line(e: BaseException) -> str:
+    return " ".join(str(e).split()) or type(e).__name__
+
+
+def _where(e: BaseException) -> str:
+    tb = traceback.extract_tb(e.__traceback__)
+    return f"{tb[-1].filename.rsplit('/', 1)[-1]}:{tb[-1].lineno}" if tb else "?"

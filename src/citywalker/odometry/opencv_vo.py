@@ -1,0 +1,517 @@
+"""The default VO backend: OpenCV feature tracking with a local map, so a clip is one consistently scaled trajectory.
+
+Why this design: chaining two-view essential matrices gives unit-length steps with no common scale. Here the
+first two views with enough parallax fix the scale once (their baseline = 1 unit); every later frame is located by
+PnP against triangulated map points, and new points are triangulated from located keyframes, so the scale carries
+through the whole segment.
+
+Per frame: GFTT corners tracked by pyramidal Lucas–Kanade (forward–backward checked) → PnP + RANSAC against the
+tracks that have 3-D points → Levenberg–Marquardt refinement on the inliers. A new keyframe is made when the median
+image motion since the last one exceeds `kf_parallax_px` or few 3-D points remain: pending tracks are
+triangulated (cheirality, reprojection and ray-angle checks) and new corners are detected in empty image areas.
+Frames before initialisation are located by PnP once the map exists. Tracking loss (few inliers, a cut, a black
+frame, no parallax for too long) ends the segment with that reason and the next frame starts a new one.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import cv2
+import numpy as np
+
+from citywalker.dataset.format import Intrinsics
+from citywalker.odometry.base import ClipSpan, OdometryBackend, OdometryResult, TrackedSegment, register_backend
+from citywalker.odometry.bundle import bundle_adjust
+
+
+@dataclass
+class OpenCVVOConfig:
+    """Parameters of the OpenCV backend. Pixel values are at the working size (after `max_width`).
+
+    Attributes:
+        max_features: corners kept per image (GFTT).
+        min_distance: pixels between corners.
+        quality: GFTT quality level (fraction of the strongest corner response).
+        lk_window: Lucas–Kanade window (pixels).
+        lk_levels: pyramid levels above the full image.
+        fb_max_px: forward–backward tracking error above which a track is dropped.
+        ransac_px: essential-matrix RANSAC threshold (initialisation).
+        pnp_px: PnP RANSAC reprojection threshold.
+        reproj_max_px: largest reprojection error of a new triangulated point.
+        init_parallax_px: median image motion not explained by rotation that initialisation needs.
+        kf_parallax_px: median image motion not explained by rotation, since the last keyframe, that makes a
+            new keyframe (so keyframes are spaced by baseline, not by turning).
+        kf_min_points: fewer 3-D points than this in view makes a new keyframe.
+        min_angle_deg: smallest angle between the two rays of a triangulated point.
+        min_inliers: fewer PnP / essential-matrix inliers than this is tracking loss.
+        cut_fraction: losing more than this fraction of tracks in one frame is a cut.
+        black_level: frames whose mean luma is below this are black.
+        flat_std: frames whose luma standard deviation is below this are blank.
+        max_init_frames: frames to wait for parallax before restarting initialisation.
+        min_segment_poses: segments shorter than this are dropped (too short to be a trajectory).
+        pure_rotation_deg: a frame turning more than this with almost no parallax counts as pure rotation.
+        ba_window: keyframes refined together by local bundle adjustment at each new keyframe (0: off); the
+            oldest of the window stays fixed and the distance from it to the next one keeps the scale.
+        ba_iterations: Levenberg–Marquardt iterations per adjustment.
+        max_width: frames wider than this are scaled down first.
+    """
+
+    max_features: int = 600
+    min_distance: int = 10
+    quality: float = 0.005
+    lk_window: int = 21
+    lk_levels: int = 3
+    fb_max_px: float = 1.0
+    ransac_px: float = 1.0
+    pnp_px: float = 2.0
+    reproj_max_px: float = 2.0
+    init_parallax_px: float = 10.0
+    kf_parallax_px: float = 15.0
+    kf_min_points: int = 150
+    min_angle_deg: float = 1.0
+    min_inliers: int = 30
+    cut_fraction: float = 0.7
+    black_level: float = 12.0
+    flat_std: float = 3.0
+    max_init_frames: int = 30
+    min_segment_poses: int = 3
+    pure_rotation_deg: float = 0.5
+    refine_to_keyframe: bool = True
+    refine_max_px: float = 2.0
+    ba_window: int = 6
+    ba_iterations: int = 5
+    max_width: int | None = 1280
+
+
+@register_backend("opencv")
+class OpenCVVO(OdometryBackend):
+    """Monocular VO with OpenCV (CPU); see the module docstring."""
+
+    gray = True
+
+    def __init__(self, **params: Any):
+        self.config = OpenCVVOConfig(**params)
+        self.max_width = self.config.max_width
+
+    def params(self) -> dict[str, Any]:
+        return asdict(self.config)
+
+    def run(self, frames: Iterable[tuple[float, np.ndarray]], intrinsics: Intrinsics, clip: ClipSpan) -> OdometryResult:
+        tracker = _Tracker(self.config, intrinsics.matrix())
+        for t, img in frames:
+            tracker.step(t, img)
+        tracker.finish("end")
+        return OdometryResult(tracker.segments, tracker.stats())
+
+
+class _Tracker:
+    def __init__(self, cfg: OpenCVVOConfig, k: np.ndarray):
+        self.cfg = cfg
+        self.k = k.astype(np.float64)
+        self.k_inv = np.linalg.inv(self.k)
+        self.lk = dict(
+            winSize=(cfg.lk_window, cfg.lk_window),
+            maxLevel=cfg.lk_levels,
+            criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01),
+        )
+        self.segments: list[TrackedSegment] = []
+        self.n_frames = self.n_black = self.n_unposed = self.n_dropped_segments = 0
+        self.n_keyframes = self.n_pure_rotation = 0
+        self.tracked: list[int] = []
+        self.inlier_ratio: list[float] = []
+        self.reasons: dict[str, int] = {}
+        self._reset()
+
+    # ------------------------------------------------------------------ state
+    def _reset(self) -> None:
+        self.state = "empty"
+        self.prev: np.ndarray | None = None
+        self.pts = np.zeros((0, 2), np.float32)
+        self.prev_pts = np.zeros((0, 2), np.float32)  # positions in the previous frame
+        self.kf_pts = np.zeros((0, 2), np.float32)
+        self.kf_of = np.zeros(0, np.int32)
+        self.xyz = np.zeros((0, 3))
+        self.last_kf_pts = np.zeros((0, 2), np.float32)
+        self.tid = np.zeros(0, np.int64)
+        self.next_id = 0
+        self.kfs: list[np.ndarray] = []  # world-to-camera 3×4
+        self.kf_imgs: dict[int, np.ndarray] = {}  # keyframe index → image, for keyframes that still have tracks
+        self.kf_obs: list[tuple[np.ndarray, np.ndarray]] = []  # per keyframe: track ids (sorted), pixels
+        self.kf_row: list[int] = []  # per keyframe: its row in the segment
+        self.seg_t: list[float] = []
+        self.seg_poses: list[np.ndarray] = []  # world-to-camera 3×4
+        self.buffer: list[tuple[float, np.ndarray, np.ndarray]] = []  # frames before initialisation
+        self.rvec = np.zeros(3)
+        self.tvec = np.zeros(3)
+
+    def _keep(self, m: np.ndarray) -> None:
+        for name in ("pts", "prev_pts", "kf_pts", "kf_of", "xyz", "last_kf_pts", "tid"):
+            setattr(self, name, getattr(self, name)[m])
+
+    def finish(self, reason: str) -> None:
+        """End the current segment (if any) with `reason`."""
+        if self.state == "init":
+            self.n_unposed += len(self.buffer)
+        elif self.state == "track":
+            if len(self.seg_t) >= self.cfg.min_segment_poses:
+                wc = np.array([_inv34(p) for p in self.seg_poses])
+                self.segments.append(TrackedSegment(np.array(self.seg_t), wc, reason))
+                self.reasons[reason] = self.reasons.get(reason, 0) + 1
+            else:
+                self.n_dropped_segments += 1
+                self.n_unposed += len(self.seg_t)
+        self._reset()
+
+    def stats(self) -> dict[str, Any]:
+        poses = int(sum(len(s.t) for s in self.segments))
+        return {
+            "frames": self.n_frames,
+            "poses": poses,
+            "segments": len(self.segments),
+            "unposed_frames": self.n_unposed,
+            "black_frames": self.n_black,
+            "dropped_short_segments": self.n_dropped_segments,
+            "keyframes": self.n_keyframes,
+            "pure_rotation_frames": self.n_pure_rotation,
+            "tracked_points_mean": float(np.mean(self.tracked)) if self.tracked else 0.0,
+            "inlier_ratio_mean": float(np.mean(self.inlier_ratio)) if self.inlier_ratio else 0.0,
+            "end_reasons": dict(self.reasons),
+        }
+
+    # ------------------------------------------------------------------ per frame
+    def step(self, t: float, img: np.ndarray) -> None:
+        self.n_frames += 1
+        if img.ndim == 3:
+            img = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
+        if img.mean() < self.cfg.black_level or img.std() < self.cfg.flat_std:
+            self.n_black += 1
+            if self.state != "empty":
+                self.finish("black_frame")
+            return
+        if self.state == "empty":
+            self._start(t, img)
+            return
+        n_before = len(self.pts)
+        self._track(img)
+        if n_before and len(self.pts) < (1 - self.cfg.cut_fraction) * n_before and n_before >= 2 * self.cfg.min_inliers:
+            self.finish("cut")
+            self._start(t, img)
+            return
+        if self.state == "init":
+            self._try_init(t, img)
+        else:
+            self._locate(t, img)
+        self.prev = img
+
+    def _start(self, t: float, img: np.ndarray) -> None:
+        self._reset()
+        self.prev = img
+        self.kfs = [np.hstack([np.eye(3), np.zeros((3, 1))])]
+        self._detect(img, kf_index=0)
+        self.state = "init"
+        self.buffer = [(t, self.tid.copy(), self.pts.copy())]
+
+    def _detect(self, img: np.ndarray, kf_index: int) -> None:
+        self.kf_imgs[kf_index] = img
+        alive = set(np.unique(self.kf_of).tolist()) | {kf_index}
+        self.kf_imgs = {k: v for k, v in self.kf_imgs.items() if k in alive}
+        want = self.cfg.max_features - len(self.pts)
+        if want < self.cfg.max_features // 10:
+            return
+        mask = np.full(img.shape[:2], 255, np.uint8)
+        for x, y in self.pts.astype(int):
+            cv2.circle(mask, (int(x), int(y)), self.cfg.min_distance, 0, -1)
+        c = cv2.goodFeaturesToTrack(img, want, self.cfg.quality, self.cfg.min_distance, mask=mask, blockSize=5)
+        if c is None:
+            return
+        c = c.reshape(-1, 2).astype(np.float32)
+        n = len(c)
+        self.pts = np.vstack([self.pts, c])
+        self.prev_pts = np.vstack([self.prev_pts, c])
+        self.kf_pts = np.vstack([self.kf_pts, c])
+        self.last_kf_pts = np.vstack([self.last_kf_pts, c])
+        self.kf_of = np.concatenate([self.kf_of, np.full(n, kf_index, np.int32)])
+        self.xyz = np.vstack([self.xyz, np.full((n, 3), np.nan)])
+        self.tid = np.concatenate([self.tid, np.arange(self.next_id, self.next_id + n)])
+        self.next_id += n
+
+    def _track(self, img: np.ndarray) -> None:
+        """LK-track all points into `img`, dropping failed tracks; `prev_pts` keeps their previous positions."""
+        if len(self.pts) == 0:
+            return
+        p0 = self.pts.reshape(-1, 1, 2)
+        p1, st1, _ = cv2.calcOpticalFlowPyrLK(self.prev, img, p0, None, **self.lk)
+        p0b, st2, _ = cv2.calcOpticalFlowPyrLK(img, self.prev, p1, None, **self.lk)
+        h, w = img.shape[:2]
+        p1 = p1.reshape(-1, 2)
+        fb = np.linalg.norm(p0b.reshape(-1, 2) - self.pts, axis=1)
+        ok = (st1.ravel() == 1) & (st2.ravel() == 1) & (fb < self.cfg.fb_max_px)
+        ok &= (p1[:, 0] >= 0) & (p1[:, 0] < w - 1) & (p1[:, 1] >= 0) & (p1[:, 1] < h - 1)
+        self.prev_pts = self.pts
+        self._keep(ok)
+        self.pts = p1[ok]
+        if self.cfg.refine_to_keyframe and self.kf_imgs:
+            self._refine(img)
+
+    def _refine(self, img: np.ndarray) -> None:
+        """Re-track each point from its birth keyframe's image (chain-tracked position as the start), so tracks
+        do not drift frame by frame; points whose two positions disagree are dropped."""
+        keep = np.ones(len(self.pts), bool)
+        lk = dict(self.lk, flags=cv2.OPTFLOW_USE_INITIAL_FLOW, maxLevel=1)
+        for b in np.unique(self.kf_of):
+            ref = self.kf_imgs.get(int(b))
+            if ref is None:
+                continue
+            sel = np.nonzero(self.kf_of == b)[0]
+            p, st, _ = cv2.calcOpticalFlowPyrLK(
+                ref, img, self.kf_pts[sel].reshape(-1, 1, 2), self.pts[sel].reshape(-1, 1, 2).copy(), **lk
+            )
+            p = p.reshape(-1, 2)
+            good = (st.ravel() == 1) & (np.linalg.norm(p - self.pts[sel], axis=1) < self.cfg.refine_max_px)
+            self.pts[sel[good]] = p[good]
+            keep[sel[~good]] = False
+        self._keep(keep)
+
+    # ------------------------------------------------------------------ initialisation
+    def _try_init(self, t: float, img: np.ndarray) -> None:
+        cfg = self.cfg
+        self.buffer.append((t, self.tid.copy(), self.pts.copy()))
+        if len(self.pts) < 2 * cfg.min_inliers or len(self.buffer) > cfg.max_init_frames:
+            self.n_unposed += len(self.buffer) - 1
+            self.reasons["no_parallax"] = self.reasons.get("no_parallax", 0) + (len(self.pts) >= 2 * cfg.min_inliers)
+            self._start(t, img)
+            return
+        if np.median(np.linalg.norm(self.pts - self.kf_pts, axis=1)) < cfg.init_parallax_px:
+            return
+        e, mask = cv2.findEssentialMat(self.kf_pts, self.pts, self.k, cv2.RANSAC, 0.999, cfg.ransac_px)
+        if e is None or e.shape != (3, 3):
+            return
+        n, r, tv, mask = cv2.recoverPose(e, self.kf_pts, self.pts, self.k, mask=mask)
+        if n < cfg.min_inliers or self._parallax(r, self.kf_pts, self.pts) < cfg.init_parallax_px:
+            return  # mostly rotation so far: wait for more baseline
+        p1 = np.hstack([r, tv.reshape(3, 1)])
+        inl = mask.ravel() > 0
+        xyz, good, _ = self._triangulate(self.kfs[0], p1, self.kf_pts, self.pts)
+        good &= inl
+        if good.sum() < cfg.min_inliers:
+            return  # mostly rotation so far: wait for more baseline
+        self.kf_obs = [(self.tid[inl].copy(), self.kf_pts[inl].copy())]
+        self.kf_row = [0]
+        self._keep(inl)
+        self.xyz[good[inl]] = xyz[good][:, :]
+        self.kfs.append(p1)
+        self.n_keyframes += 2
+        # locate the frames seen while waiting, by PnP against the new map
+        has = ~np.isnan(self.xyz[:, 0])
+        pos = {int(i): k for k, i in enumerate(self.tid[has])}
+        pts3 = self.xyz[has]
+        last = len(self.buffer) - 1
+        for j, (tb, ids, pb) in enumerate(self.buffer):
+            if j == 0:
+                self._add_pose(tb, self.kfs[0])
+            elif j == last:
+                self._add_pose(tb, p1)
+            else:
+                sel = np.array([k in pos for k in ids])
+                idx = [pos[int(k)] for k in ids[sel]]
+                pose = self._pnp(pts3[idx], pb[sel], p1)
+                if pose is not None:
+                    self._add_pose(tb, pose)
+                else:
+                    self.n_unposed += 1
+        self.buffer = []
+        self.rvec, self.tvec = cv2.Rodrigues(r)[0].ravel(), tv.ravel().astype(np.float64)
+        self.state = "track"
+        self.last_kf_pts = self.pts.copy()
+        self._detect(img, kf_index=1)
+        self.kf_obs.append((self.tid.copy(), self.pts.copy()))
+        self.kf_row.append(len(self.seg_t) - 1)
+
+    # ------------------------------------------------------------------ tracking
+    def _locate(self, t: float, img: np.ndarray) -> None:
+        cfg = self.cfg
+        has = ~np.isnan(self.xyz[:, 0])
+        if has.sum() < cfg.min_inliers:
+            self.finish("few_points")
+            self._start(t, img)
+            return
+        prev_pose = self.seg_poses[-1]
+        ok, rvec, tvec, inl = cv2.solvePnPRansac(
+            self.xyz[has],
+            self.pts[has],
+            self.k,
+            None,
+            self.rvec.copy(),
+            self.tvec.copy(),
+            useExtrinsicGuess=True,
+            iterationsCount=100,
+            reprojectionError=cfg.pnp_px,
+            confidence=0.999,
+            flags=cv2.SOLVEPNP_ITERATIVE,
+        )
+        n_inl = 0 if inl is None else len(inl)
+        if not ok or n_inl < cfg.min_inliers:
+            self.finish("few_inliers")
+            self._start(t, img)
+            return
+        inl = inl.ravel()
+        rvec, tvec = cv2.solvePnPRefineLM(self.xyz[has][inl], self.pts[has][inl], self.k, None, rvec, tvec)
+        self.rvec, self.tvec = rvec.ravel(), tvec.ravel()
+        self.tracked.append(len(self.pts))
+        self.inlier_ratio.append(n_inl / has.sum())
+        # drop tracks whose 3-D point disagrees with the pose
+        keep = np.ones(len(self.pts), bool)
+        outl = np.ones(has.sum(), bool)
+        outl[inl] = False
+        keep[np.nonzero(has)[0][outl]] = False
+        r = cv2.Rodrigues(self.rvec)[0]
+        pose = np.hstack([r, self.tvec.reshape(3, 1)])
+        self._add_pose(t, pose)
+        self._count_pure_rotation(prev_pose, pose, self.prev_pts[keep], self.pts[keep])
+        self._keep(keep)
+        n3d = int((~np.isnan(self.xyz[:, 0])).sum())
+        r_rel = pose[:, :3] @ self.kfs[-1][:, :3].T
+        if self._parallax(r_rel, self.last_kf_pts, self.pts) > cfg.kf_parallax_px or n3d < cfg.kf_min_points:
+            self._keyframe(img, pose)
+
+    def _keyframe(self, img: np.ndarray, pose: np.ndarray) -> None:
+        self.kfs.append(pose)
+        self.n_keyframes += 1
+        pending = np.isnan(self.xyz[:, 0])
+        drop = np.zeros(len(self.pts), bool)
+        for b in np.unique(self.kf_of[pending]):
+            sel = np.nonzero(pending & (self.kf_of == b))[0]
+            xyz, good, bad = self._triangulate(self.kfs[b], pose, self.kf_pts[sel], self.pts[sel])
+            self.xyz[sel[good]] = xyz[good]
+            drop[sel[bad]] = True
+        self._keep(~drop)
+        self.kf_obs.append((self.tid.copy(), self.pts.copy()))
+        self.kf_row.append(len(self.seg_t) - 1)
+        if self.cfg.ba_window >= 3:
+            self._local_ba()
+        self.last_kf_pts = self.pts.copy()
+        self._detect(img, kf_index=len(self.kfs) - 1)
+        self.kf_obs[-1] = (self.tid.copy(), self.pts.copy())
+
+    def _local_ba(self) -> None:
+        """Refine the last `ba_window` keyframes and the live points they see; the oldest two stay fixed."""
+        first = max(0, len(self.kfs) - self.cfg.ba_window)
+        has = np.nonzero(~np.isnan(self.xyz[:, 0]))[0]
+        tids = self.tid[has]
+        cam_idx, pt_idx, uv = [], [], []
+        for c, j in enumerate(range(first, len(self.kfs))):
+            ids, pix = self.kf_obs[j]
+            pos = np.minimum(np.searchsorted(ids, tids), len(ids) - 1)
+            found = np.nonzero(ids[pos] == tids)[0]
+            cam_idx.append(np.full(len(found), c))
+            pt_idx.append(found)
+            uv.append(pix[pos[found]])
+        cam_idx, pt_idx, uv = np.concatenate(cam_idx), np.concatenate(pt_idx), np.concatenate(uv).astype(np.float64)
+        n_fixed = 1
+        n_obs = np.bincount(pt_idx, minlength=len(has))
+        n_free = np.bincount(pt_idx[cam_idx >= n_fixed], minlength=len(has))
+        use = (n_obs >= 2) & (n_free >= 1)
+        if use.sum() < self.cfg.min_inliers:
+            return
+        remap = np.full(len(has), -1)
+        remap[use] = np.arange(use.sum())
+        o = use[pt_idx]
+        cams = np.array(self.kfs[first:])
+        cams, pts, err = bundle_adjust(
+            cams, self.xyz[has[use]], cam_idx[o], remap[pt_idx[o]], uv[o], self.k, n_fixed, self.cfg.ba_iterations
+        )
+        # one fixed keyframe leaves the scale free: restore the distance between the window's first two
+        c0, c1_old, c1 = _centre(cams[0]), _centre(self.kfs[first + 1]), _centre(cams[1])
+        scale = np.linalg.norm(c1_old - c0) / max(np.linalg.norm(c1 - c0), 1e-12)
+        for c in range(1, len(cams)):
+            cams[c, :, 3] = -cams[c, :, :3] @ (c0 + scale * (_centre(cams[c]) - c0))
+        pts = c0 + scale * (pts - c0)
+        self.xyz[has[use]] = pts
+        for c, j in enumerate(range(first, len(self.kfs))):
+            if c >= n_fixed:
+                self.kfs[j] = cams[c]
+                self.seg_poses[self.kf_row[j]] = cams[c]
+        self.rvec, self.tvec = cv2.Rodrigues(cams[-1][:, :3])[0].ravel(), cams[-1][:, 3].copy()
+        # points that still disagree after adjustment are dropped with their tracks
+        bad_pts = np.zeros(len(self.pts), bool)
+        bad = err > 2 * self.cfg.reproj_max_px
+        bad_pts[has[use][remap[pt_idx[o]][bad]]] = True
+        self._keep(~bad_pts)
+
+    # ------------------------------------------------------------------ geometry helpers
+    def _triangulate(
+        self, pa: np.ndarray, pb: np.ndarray, xa: np.ndarray, xb: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Points seen at xa in camera pa and xb in pb (world-to-camera 3×4) → (xyz, good, bad).
+
+        good: in front of both, reprojecting within `reproj_max_px`, rays at least `min_angle_deg` apart;
+        bad: fails the first two (the track is wrong); neither: too little parallax yet.
+        """
+        if len(xa) == 0:
+            z = np.zeros(0, bool)
+            return np.zeros((0, 3)), z, z
+        x4 = cv2.triangulatePoints(self.k @ pa, self.k @ pb, xa.T.astype(np.float64), xb.T.astype(np.float64))
+        w = x4[3]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xyz = (x4[:3] / w).T
+        finite = np.isfinite(xyz).all(axis=1) & (np.abs(w) > 1e-12)
+        xyz = np.where(finite[:, None], xyz, 0.0)
+        ok = finite.copy()
+        for p, x in ((pa, xa), (pb, xb)):
+            c = xyz @ p[:, :3].T + p[:, 3]
+            ok &= c[:, 2] > 0
+            with np.errstate(divide="ignore", invalid="ignore"):
+                uv = (c @ self.k.T)[:, :2] / c[:, 2:3]
+            ok &= np.linalg.norm(uv - x, axis=1) < self.cfg.reproj_max_px
+        ca, cb = -pa[:, :3].T @ pa[:, 3], -pb[:, :3].T @ pb[:, 3]
+        ra, rb = xyz - ca, xyz - cb
+        cosang = (ra * rb).sum(1) / (np.linalg.norm(ra, axis=1) * np.linalg.norm(rb, axis=1) + 1e-12)
+        wide = cosang < np.cos(np.radians(self.cfg.min_angle_deg))
+        return xyz, ok & wide, ~ok
+
+    def _pnp(self, xyz: np.ndarray, uv: np.ndarray, guess: np.ndarray) -> np.ndarray | None:
+        if len(xyz) < self.cfg.min_inliers:
+            return None
+        rv, tv = cv2.Rodrigues(guess[:, :3])[0], guess[:, 3].copy()
+        ok, rv, tv, inl = cv2.solvePnPRansac(
+            xyz, uv, self.k, None, rv, tv, useExtrinsicGuess=True, reprojectionError=self.cfg.pnp_px, confidence=0.999
+        )
+        if not ok or inl is None or len(inl) < self.cfg.min_inliers:
+            return None
+        inl = inl.ravel()
+        rv, tv = cv2.solvePnPRefineLM(xyz[inl], uv[inl], self.k, None, rv, tv)
+        return np.hstack([cv2.Rodrigues(rv)[0], tv.reshape(3, 1)])
+
+    def _parallax(self, r_rel: np.ndarray, xa: np.ndarray, xb: np.ndarray) -> float:
+        """Median image motion from xa to xb that the rotation r_rel (b ← a) does not explain (pixels)."""
+        if len(xa) == 0:
+            return 0.0
+        h = np.hstack([xa, np.ones((len(xa), 1))]) @ (self.k @ r_rel @ self.k_inv).T
+        return float(np.median(np.linalg.norm(h[:, :2] / h[:, 2:3] - xb, axis=1)))
+
+    def _add_pose(self, t: float, pose: np.ndarray) -> None:
+        self.seg_t.append(float(t))
+        self.seg_poses.append(pose.astype(np.float64))
+
+    def _count_pure_rotation(self, pa: np.ndarray, pb: np.ndarray, xa: np.ndarray, xb: np.ndarray) -> None:
+        """A frame that turns but whose tracks move only as the rotation explains (no parallax)."""
+        r_rel = pb[:, :3] @ pa[:, :3].T
+        angle = np.degrees(np.arccos(np.clip((np.trace(r_rel) - 1) / 2, -1, 1)))
+        if angle >= self.cfg.pure_rotation_deg and len(xa) and self._parallax(r_rel, xa, xb) < 0.5:
+            self.n_pure_rotation += 1
+
+
+def _centre(p: np.ndarray) -> np.ndarray:
+    """Camera centre in world coordinates of a world-to-camera 3×4."""
+    return -p[:, :3].T @ p[:, 3]
+
+
+def _inv34(p: np.ndarray) -> np.ndarray:
+    """World-to-camera 3×4 → camera-to-world 4×4."""
+    out = np.eye(4)
+    out[:3, :3] = p[:, :3].T
+    out[:3, 3] = -p[:, :3].T @ p[:, 3]
+    return out
