@@ -20,7 +20,7 @@ from citywalker.sim.renderer import PedestrianInstances
 from citywalker.sim.world import CURB_M, World
 
 PERSON_HEIGHT_M = 1.75
-PERSON_RADIUS_M = 0.25
+PERSON_RADIUS_M = 0.32  # arms reach 0.3 m from the body axis
 MAX_PERSON_DIST_M = 80.0
 MAX_LIGHT_DIST_M = 80.0
 MIN_BOX_PX = 2.0

@@ -289,3 +289,19 @@ class Crowd:
             scale=np.array([w.scale for w in self.walkers]),
             colours=np.array([w.colours for w in self.walkers]) if n else np.zeros((0, 3, 3)),
         )
+
+
+def lerp_instances(a: PedestrianInstances, b: PedestrianInstances, f: float) -> PedestrianInstances:
+    """Render state a fraction f ∈ [0, 1] of the way from a to b (same pedestrians; angles the short way round)."""
+    if len(a.heading) != len(b.heading):
+        return b
+    dh = (b.heading - a.heading + math.pi) % (2 * math.pi) - math.pi
+    dp = (b.phase - a.phase) % (2 * math.pi)
+    return PedestrianInstances(
+        pos=a.pos + f * (b.pos - a.pos),
+        heading=a.heading + f * dh,
+        phase=a.phase + f * dp,
+        amplitude=a.amplitude + f * (b.amplitude - a.amplitude),
+        scale=b.scale,
+        colours=b.colours,
+    )

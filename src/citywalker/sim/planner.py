@@ -8,6 +8,7 @@ Scenario routes (forward, left, right, crossing, crowd, detour) are 50–100 m l
 
 from __future__ import annotations
 
+import bisect
 import heapq
 import math
 from dataclasses import dataclass, field
@@ -34,41 +35,56 @@ class Path:
         self.points = pts[keep]
         seg = np.linalg.norm(np.diff(self.points, axis=0), axis=1)
         self.s = np.concatenate([[0.0], np.cumsum(seg)])
+        # plain-float copies: walkers query one point at a time, where numpy's per-call overhead dominates
+        self._s = self.s.tolist()
+        self._p = self.points.tolist()
+        self._h = [math.atan2(b[0] - a[0], b[1] - a[1]) for a, b in zip(self._p[:-1], self._p[1:], strict=True)] or [
+            0.0
+        ]
 
     @property
     def length(self) -> float:
-        return float(self.s[-1])
+        return self._s[-1]
+
+    def _seg(self, s: float) -> int:
+        return min(max(bisect.bisect_right(self._s, s) - 1, 0), max(len(self._s) - 2, 0))
 
     def at(self, s: float) -> np.ndarray:
         """Point at arc length `s` (clamped to the ends)."""
-        s = float(np.clip(s, 0.0, self.length))
-        i = int(np.clip(np.searchsorted(self.s, s, side="right") - 1, 0, len(self.s) - 2))
-        seg = self.s[i + 1] - self.s[i]
-        f = 0.0 if seg <= 0 else (s - self.s[i]) / seg
-        return self.points[i] + f * (self.points[i + 1] - self.points[i])
+        s = min(max(float(s), 0.0), self.length)
+        if len(self._p) == 1:
+            return np.array(self._p[0])
+        i = self._seg(s)
+        seg = self._s[i + 1] - self._s[i]
+        f = 0.0 if seg <= 0 else (s - self._s[i]) / seg
+        (ax, ay), (bx, by) = self._p[i], self._p[i + 1]
+        return np.array([ax + f * (bx - ax), ay + f * (by - ay)])
 
     def heading_at(self, s: float) -> float:
         """Heading (radians from north, clockwise) of the segment at arc length `s`."""
-        s = float(np.clip(s, 0.0, self.length))
-        i = int(np.clip(np.searchsorted(self.s, s, side="right") - 1, 0, len(self.s) - 2))
-        d = self.points[i + 1] - self.points[i]
-        return math.atan2(d[0], d[1])
+        return self._h[self._seg(min(max(float(s), 0.0), self.length))]
 
     def project(self, p: np.ndarray, s_hint: float | None = None, window: float = 15.0) -> float:
         """Arc length of the point of the path nearest to `p` (searching ±window around s_hint when given)."""
-        p = np.asarray(p, dtype=np.float64)
-        a, b = self.points[:-1], self.points[1:]
-        ab = b - a
-        den = np.maximum((ab * ab).sum(axis=1), 1e-12)
-        f = np.clip(((p - a) * ab).sum(axis=1) / den, 0.0, 1.0)
-        q = a + f[:, None] * ab
-        d = np.linalg.norm(q - p, axis=1)
-        s = self.s[:-1] + f * np.sqrt(den)
-        if s_hint is not None:
-            d = np.where(np.abs(s - s_hint) <= window, d, np.inf)
-            if not np.isfinite(d).any():
-                return float(np.clip(s_hint, 0, self.length))
-        return float(s[int(np.argmin(d))])
+        px, py = float(p[0]), float(p[1])
+        if s_hint is None:
+            lo, hi = 0, len(self._p) - 2
+        else:
+            lo, hi = self._seg(s_hint - window), self._seg(s_hint + window)
+        best, best_s = math.inf, 0.0 if s_hint is None else float(s_hint)
+        for i in range(lo, hi + 1):
+            (ax, ay), (bx, by) = self._p[i], self._p[i + 1]
+            dx, dy = bx - ax, by - ay
+            den = dx * dx + dy * dy
+            f = 0.0 if den <= 1e-12 else min(max(((px - ax) * dx + (py - ay) * dy) / den, 0.0), 1.0)
+            qx, qy = ax + f * dx - px, ay + f * dy - py
+            d = qx * qx + qy * qy
+            si = self._s[i] + f * math.sqrt(den)
+            if s_hint is not None and abs(si - s_hint) > window:
+                continue
+            if d < best:
+                best, best_s = d, si
+        return best_s
 
     def prepend(self, p: np.ndarray) -> Path:
         """This path with the point `p` put in front (crossing arc lengths shift accordingly)."""
@@ -262,6 +278,8 @@ class RoutePlanner:
             ia, ib = ib, ia
         step = 1 if left else -1
         c = (b[0], b[1], CORNERS[(ib + step) % 4])
+        if frozenset((b, c)) in self._zone_sides():
+            return None  # only detour routes go through construction zones
         pa, pb, pc = self.node_xy(a), self.node_xy(b), self.node_xy(c)
         l1max, l2max = float(np.linalg.norm(pb - pa)) - 2.0, float(np.linalg.norm(pc - pb)) - 2.0
         l1 = float(rng.uniform(20.0, min(60.0, l1max)))
@@ -288,7 +306,7 @@ class RoutePlanner:
             return None
         m, d, ci = ahead[0]
         nxt = [n for n, _, c in self.edges[m] if c is None and np.dot(self.node_xy(n) - self.node_xy(m), u) > 1.0]
-        if not nxt:
+        if not nxt or frozenset((m, nxt[0])) in self._zone_sides():
             return None
         pm, pn = self.node_xy(m), self.node_xy(nxt[0])
         l1 = float(rng.uniform(15.0, 40.0))

@@ -31,7 +31,7 @@ from citywalker.dataset.format import ClipRecord, DatasetInfo, DatasetWriter, In
 from citywalker.sim.annotate import annotate_frame
 from citywalker.sim.camera import camera_pose, intrinsics_of
 from citywalker.sim.config import CameraConfig, LookConfig, SimConfig
-from citywalker.sim.crowd import Crowd
+from citywalker.sim.crowd import Crowd, lerp_instances
 from citywalker.sim.drivers import CarDriver, HeadRig, PathFollower
 from citywalker.sim.gps import GpsModel, gps_csv
 from citywalker.sim.planner import SCENARIOS, Path, RoutePlanner
@@ -44,6 +44,7 @@ from citywalker.trajectory import Trajectory, write_tum
 WALK_SPEED = (1.15, 1.5)
 EYE_HEIGHT = (1.55, 1.72)
 CAR_HEIGHT_M = 1.35
+CROWD_HZ = 10.0
 
 
 @dataclass
@@ -74,6 +75,38 @@ def random_look(rng: np.random.Generator, textures: str = "procedural") -> LookC
 
 def intrinsics_json(k: Intrinsics) -> dict[str, float]:
     return {"fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy}
+
+
+class CrowdClock:
+    """Steps the crowd (and an optional path follower) at CROWD_HZ and interpolates between steps for each frame.
+
+    ORCA and steering at 10 Hz are plenty for walking people; rendering them at 30 fps from interpolated states
+    costs a third of stepping them every frame. `at(t)` returns (pedestrians, follower xy, follower heading) at t.
+    """
+
+    def __init__(self, scene: Scene, rng: np.random.Generator, follower: PathFollower | None):
+        self.scene, self.rng, self.follower = scene, rng, follower
+        self.dt = 1.0 / CROWD_HZ
+        self.t0 = self.t1 = 0.0
+        self.a = self.b = scene.crowd.instances(scene.world)
+        xy = follower.pos.copy() if follower else np.zeros(2)
+        h = follower.heading if follower else 0.0
+        self.wa, self.wb, self.ha, self.hb = xy, xy, h, h
+
+    def at(self, t: float):
+        while t > self.t1 + 1e-9:
+            self.a, self.wa, self.ha, self.t0 = self.b, self.wb, self.hb, self.t1
+            if self.follower:
+                self.follower.plan(self.t1)
+            self.scene.crowd.step(self.t1, self.dt, self.rng)
+            if self.follower:
+                self.follower.update(self.dt)
+                self.wb, self.hb = self.follower.pos.copy(), self.follower.heading
+            self.t1 += self.dt
+            self.b = self.scene.crowd.instances(self.scene.world)
+        f = 0.0 if self.t1 <= self.t0 else (t - self.t0) / (self.t1 - self.t0)
+        dh = (self.hb - self.ha + math.pi) % (2 * math.pi) - math.pi
+        return lerp_instances(self.a, self.b, f), self.wa + f * (self.wb - self.wa), self.ha + f * dh
 
 
 # ------------------------------------------------------------------------------------------------ walks
@@ -176,31 +209,30 @@ def record_walk_video(job: WalkJob, spec: dict[str, Any], progress: bool = True)
         rig = HeadRig(rng, float(rng.uniform(*EYE_HEIGHT)), pitch_deg=float(rng.uniform(-8.0, -1.0)))
         meta.update({"speed": speed, "eye_height": rig.eye, "route_length": path.length})
     else:
+        follower = None
         car = CarDriver(world, rng, speed=float(rng.uniform(7.0, 11.0)))
         meta.update({"speed": car.speed, "camera_height": CAR_HEIGHT_M})
     times, poses, rows = [], [], []
     video = out / "videos" / f"{stem}.mp4"
+    clock = CrowdClock(scene, rng, follower if spec["kind"] == "walk" else None)
+    last_xy = None
     try:
         with open_video(video, job.width, job.height, job.fps) as writer:
             for i in tqdm(range(n_frames), desc=stem, unit="frame", disable=not progress, leave=False):
                 t = i * dt
+                people, walker_xy, walker_h = clock.at(t)
                 if spec["kind"] == "walk":
-                    before = follower.pos.copy()
-                    follower.plan(t)
-                    crowd.step(t, dt, rng)
-                    follower.update(dt)
-                    moved = float(np.hypot(*(follower.pos - before)))
-                    x, y = follower.pos
-                    pose = rig.pose(t, x, y, world.ground_z(x, y), follower.heading, moved, dt)
-                    agent_xy = follower.pos
+                    moved = 0.0 if last_xy is None else float(np.hypot(*(walker_xy - last_xy)))
+                    last_xy = walker_xy
+                    x, y = walker_xy
+                    pose = rig.pose(t, x, y, world.ground_z(x, y), walker_h, moved, dt)
+                    agent_xy = walker_xy
                 else:
                     car.step(t, dt)
-                    crowd.step(t, dt, rng)
                     x, y = car.pos
                     vib = 0.004 * math.sin(2 * math.pi * 7.3 * t)
                     pose = camera_pose(x, y, CAR_HEIGHT_M + vib, car.heading, math.radians(-2.0))
                     agent_xy = car.pos
-                people = crowd.instances(world)
                 frame = scene.renderer.render(pose, k, job.width, job.height, t, people)
                 rows.append(
                     annotate_frame(world, t, pose, k, job.width, job.height, people, scene.renderer.depth(), agent_xy)

@@ -15,7 +15,7 @@ from citywalker.atomic import atomic_path
 class VideoWriter:
     """Encode RGB uint8 frames (H, W, 3) at a constant rate; frame i has presentation time i / fps seconds."""
 
-    def __init__(self, path: Path, width: int, height: int, fps: int, crf: int = 23, preset: str = "veryfast"):
+    def __init__(self, path: Path, width: int, height: int, fps: int, crf: int = 23, preset: str = "superfast"):
         import av
 
         if width % 2 or height % 2:

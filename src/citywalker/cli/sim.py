@@ -1,0 +1,104 @@
+"""`citywalker sim record-walks | record-expert`: synthetic city recordings with ground truth."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from citywalker.cli.common import Stopwatch, add_command
+
+
+def register(sub) -> None:
+    p = add_command(
+        sub,
+        "sim",
+        help="record synthetic city videos and expert datasets (CPU renderer)",
+        example="citywalker sim record-walks --out data/sim-walks --hours 0.5 --seed 0",
+    )
+    ss = p.add_subparsers(dest="sim_command", metavar="SUBCOMMAND")
+    w = add_command(
+        ss,
+        "record-walks",
+        help="first-person walking (and driving) videos with ground-truth poses and annotations",
+        example="citywalker sim record-walks --out data/sim-walks --hours 1 --seed 0 --driving-fraction 0.2",
+    )
+    w.add_argument("--out", type=Path, required=True, help="output folder (videos/, gt/, annotations/, meta/)")
+    w.add_argument("--hours", type=float, required=True, help="total video length to record")
+    w.add_argument("--seed", type=int, default=0, help="seed of every city, walker and look (default 0)")
+    w.add_argument("--width", type=int, default=640)
+    w.add_argument("--height", type=int, default=360)
+    w.add_argument("--fps", type=int, default=30)
+    w.add_argument("--clip-minutes", type=float, default=10.0, help="length of each video (default 10)")
+    w.add_argument("--driving-fraction", type=float, default=0.0, help="share of videos filmed from a car (0–1)")
+    w.add_argument("--textures", choices=("procedural", "miniworld"), default="procedural")
+    w.set_defaults(func=_walks)
+    e = add_command(
+        ss,
+        "record-expert",
+        help="robot-height expert runs along planned routes, written as an expert dataset",
+        example="citywalker sim record-expert --out data/sim-expert --clips 24 --splits train=0.7,val=0.1,test=0.2",
+    )
+    e.add_argument("--out", type=Path, required=True, help="dataset folder (created or extended)")
+    e.add_argument("--clips", type=int, default=12, help="number of routes to record (default 12)")
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument(
+        "--splits", default="train=0.7,val=0.1,test=0.2", help="fractions or counts per split, e.g. train=20,test=4"
+    )
+    e.add_argument("--width", type=int, default=640)
+    e.add_argument("--height", type=int, default=360)
+    e.add_argument("--fps", type=int, default=15, help="video frame rate, a multiple of --pose-hz (default 15)")
+    e.add_argument("--pose-hz", type=float, default=5.0, help="rate of poses and annotations (default 5)")
+    e.add_argument("--camera-height", type=float, default=0.5, help="robot camera height in metres (default 0.5)")
+    e.add_argument("--textures", choices=("procedural", "miniworld"), default="procedural")
+    e.set_defaults(func=_expert)
+    p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
+
+
+def _walks(args: argparse.Namespace) -> int:
+    from citywalker.sim.recorder import WalkJob, record_walks
+
+    if not 0.0 <= args.driving_fraction <= 1.0:
+        raise SystemExit("--driving-fraction must be between 0 and 1")
+    sw = Stopwatch()
+    job = WalkJob(
+        out=args.out,
+        hours=args.hours,
+        seed=args.seed,
+        width=args.width,
+        height=args.height,
+        fps=args.fps,
+        clip_minutes=args.clip_minutes,
+        driving_fraction=args.driving_fraction,
+        textures=args.textures,
+    )
+    res = record_walks(job)
+    made = [r for r in res if not r.get("skipped")]
+    print(f"recorded {len(made)} videos ({len(res) - len(made)} already done) in {args.out} in {sw}")
+    return 0
+
+
+def _expert(args: argparse.Namespace) -> int:
+    from citywalker.sim.recorder import ExpertJob, record_expert
+
+    sw = Stopwatch()
+    job = ExpertJob(
+        out=args.out,
+        clips=args.clips,
+        seed=args.seed,
+        splits=args.splits,
+        width=args.width,
+        height=args.height,
+        fps=args.fps,
+        pose_hz=args.pose_hz,
+        camera_height_m=args.camera_height,
+        textures=args.textures,
+    )
+    try:
+        res = record_expert(job)
+    except ValueError as e:
+        raise SystemExit(f"record-expert: {e}") from None
+    print(
+        f"expert dataset {args.out}: {res['recorded']} clips recorded, {res['failed']} failed, "
+        f"{res['skipped']} already done, in {sw}"
+    )
+    return 0 if res["failed"] == 0 else 1
