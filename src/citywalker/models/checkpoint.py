@@ -24,6 +24,7 @@ Example — a tiny random checkpoint for tests (runs in well under a second):
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -83,6 +84,16 @@ class PolicyConfig:
     training: dict[str, Any] | None = None
     source: str = "random"
     git_revision: str | None = None
+
+
+def tensor_digest(state: dict[str, torch.Tensor]) -> str:
+    """A 16-hex digest of a state dict's names, dtypes, shapes and values (order-independent)."""
+    h = hashlib.sha1()
+    for name in sorted(state):
+        t = state[name].detach().cpu().contiguous()
+        h.update(f"{name}:{t.dtype}:{tuple(t.shape)};".encode())
+        h.update(t.reshape(-1).view(torch.uint8).numpy().data)
+    return h.hexdigest()[:16]
 
 
 def policy_meta(cfg: PolicyConfig) -> dict[str, Any]:
@@ -202,4 +213,5 @@ __all__ = [
     "policy_meta",
     "read_checkpoint",
     "save_policy",
+    "tensor_digest",
 ]

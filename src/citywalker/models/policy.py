@@ -17,7 +17,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from citywalker.models.checkpoint import CheckpointError, PolicyConfig, build_model, read_checkpoint
+from citywalker.models.checkpoint import CheckpointError, PolicyConfig, build_model, read_checkpoint, tensor_digest
 from citywalker.models.citywalker import CONTEXT, CityWalkerModel
 from citywalker.models.encoders.base import FrameEncoder
 
@@ -80,6 +80,30 @@ class Policy(nn.Module):
         return self.predict_features(self.encode(frames), coords)
 
 
+def _build_encoder(enc_cfg, state: dict[str, torch.Tensor] | None, path) -> FrameEncoder:
+    """Build the encoder; with stored weights, as an architecture on the meta device filled from them (no
+    random initialisation, no download)."""
+    try:
+        if state is None:
+            return enc_cfg.build()
+        try:
+            with torch.device("meta"):
+                encoder = enc_cfg.build()
+            encoder.load_state_dict(state, strict=True, assign=True)
+            if not any(t.is_meta for t in [*encoder.parameters(), *encoder.buffers()]):
+                return encoder.eval().requires_grad_(False)
+        except (RuntimeError, NotImplementedError, TypeError):
+            pass  # an encoder that cannot be built as an empty architecture: build it normally
+        encoder = enc_cfg.build()
+    except (KeyError, TypeError, ValueError, ImportError, OSError, RuntimeError) as e:
+        raise CheckpointError(f"{path}: cannot build encoder {enc_cfg.name!r} with {enc_cfg.options}: {e}") from e
+    try:
+        encoder.load_state_dict(state, strict=True)
+    except RuntimeError as e:
+        raise CheckpointError(f"{path}: stored encoder weights do not fit {enc_cfg.name!r}: {e}") from None
+    return encoder
+
+
 def load_policy(path: str | Path, device: str | torch.device = "cpu") -> Policy:
     """Load a policy checkpoint (from `citywalker train`, `save_policy` or `citywalker import-checkpoint`).
 
@@ -89,15 +113,13 @@ def load_policy(path: str | Path, device: str | torch.device = "cpu") -> Policy:
     ckpt = read_checkpoint(path)
     model = build_model(ckpt, source=str(path))
     enc_cfg = ckpt.config.encoder
-    try:
-        encoder = enc_cfg.build()
-    except (KeyError, TypeError, ValueError, ImportError, OSError) as e:
-        raise CheckpointError(f"{path}: cannot build encoder {enc_cfg.name!r} with {enc_cfg.options}: {e}") from e
-    if ckpt.encoder_state is not None:
-        try:
-            encoder.load_state_dict(ckpt.encoder_state, strict=True)
-        except RuntimeError as e:
-            raise CheckpointError(f"{path}: stored encoder weights do not fit {enc_cfg.name!r}: {e}") from None
+    weights = str(enc_cfg.options.get("weights", ""))
+    if weights.startswith("checkpoint:"):
+        if ckpt.encoder_state is None:
+            raise CheckpointError(f"{path}: encoder weights {weights!r} should be stored in the file but are not")
+        if tensor_digest(ckpt.encoder_state) != weights[len("checkpoint:") :]:
+            raise CheckpointError(f"{path}: the stored encoder weights do not match their digest ({weights}): damaged")
+    encoder = _build_encoder(enc_cfg, ckpt.encoder_state, path)
     if ckpt.config.encoder_key and encoder.key != ckpt.config.encoder_key:
         raise CheckpointError(
             f"{path}: the model was trained on features of encoder {ckpt.config.encoder_key}, but "

@@ -8,16 +8,29 @@ Preprocessing (goes into `describe()`, hence into the cache key): centre `crop` 
 pixels, optional `resize` (height, width), ImageNet mean/std. The paper: 350×630 crop of 360×640 video frames
 (the default); teleop frames 400×400 crop resized to 392×392 (`crop=(400, 400), resize=(392, 392)`).
 Sizes that are not multiples of the patch (14) lose the remainder at the bottom/right, as in DINOv2.
+
+`weights="random"` builds the variant's architecture with random weights (seeded by `seed`; benchmarks, tests);
+`weights="checkpoint:<digest>"` builds the architecture for weights that the caller loads afterwards (a policy
+checkpoint that carries its encoder, e.g. one imported from the reference project; `<digest>` names those
+weights in the key). Neither downloads anything.
+
+`pos_embed="hub"` resamples the 37×37 position embeddings the way DINOv2's own torch.hub model does (bicubic with
+scale factors (n + 0.1) / 37); transformers ≥ 5 resamples to the exact size instead, which shifts the embeddings
+of non-square inputs by up to ~15 % of their magnitude. The reference CityWalker model ran the hub model, so its
+imported checkpoints use "hub"; the default ("transformers") keeps the keys of existing feature caches.
 """
 
 from __future__ import annotations
 
 import hashlib
+import math
+import types
 from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import torch
+import torch.nn.functional as F
 
 from citywalker.models.encoders import preprocess as pp
 from citywalker.models.encoders.base import FrameEncoder, register_encoder
@@ -25,6 +38,55 @@ from citywalker.models.encoders.base import FrameEncoder, register_encoder
 HUB_IDS = {v: f"facebook/dinov2-{v}" for v in ("small", "base", "large", "giant")}
 VIDEO_CROP = (350, 630)
 TELEOP_CROP, TELEOP_RESIZE = (400, 400), (392, 392)
+# the released models' architectures (patch 14, 518×518 position grid, layer scale), for weights="random"/"checkpoint:"
+ARCHITECTURES = {
+    "small": {"hidden_size": 384, "num_hidden_layers": 12, "num_attention_heads": 6},
+    "base": {"hidden_size": 768, "num_hidden_layers": 12, "num_attention_heads": 12},
+    "large": {"hidden_size": 1024, "num_hidden_layers": 24, "num_attention_heads": 16},
+    "giant": {"hidden_size": 1536, "num_hidden_layers": 40, "num_attention_heads": 24, "use_swiglu_ffn": True},
+}
+CHECKPOINT_WEIGHTS = "checkpoint:"
+
+
+def _architecture(variant: str, seed: int):
+    """The variant's `Dinov2Model` with random weights drawn from `seed` (the global RNG is left untouched).
+
+    Built on the meta device and filled directly (normal(0, 0.02) weights and tokens, zero biases, unit norms and
+    layer scales): transformers' own initialisation of ViT-B takes ~13 s on a CPU. Under a `meta` default device
+    the model stays on meta (an architecture-only build)."""
+    from transformers import Dinov2Config, Dinov2Model
+
+    cfg = Dinov2Config(image_size=518, patch_size=14, layerscale_value=1.0, **ARCHITECTURES[variant])
+    with torch.device("meta"):
+        model = Dinov2Model(cfg)
+    if torch.empty(0).device.type == "meta":
+        return model
+    model = model.to_empty(device="cpu")
+    g = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for name, p in model.named_parameters():
+            if name.endswith("lambda1") or (name.endswith("weight") and p.ndim == 1):
+                p.fill_(cfg.layerscale_value if name.endswith("lambda1") else 1.0)
+            elif name.endswith("bias") or name.endswith("mask_token"):
+                p.zero_()
+            else:
+                p.copy_(torch.randn(p.shape, generator=g) * cfg.initializer_range)
+    return model
+
+
+def _hub_interpolate_pos_encoding(self, embeddings: torch.Tensor, height: int, width: int) -> torch.Tensor:
+    """DINOv2's torch.hub resampling of the position embeddings (bound to a `Dinov2Embeddings`)."""
+    pos = self.position_embeddings
+    n_patches, n_pos = embeddings.shape[1] - 1, pos.shape[1] - 1
+    if n_patches == n_pos and height == width:
+        return pos
+    patch = self.patch_embeddings.patch_size
+    patch_h, patch_w = (patch, patch) if isinstance(patch, int) else patch
+    h0, w0, m = height // patch_h, width // patch_w, int(math.sqrt(n_pos))
+    grid = pos[:, 1:].float().reshape(1, m, m, -1).permute(0, 3, 1, 2)
+    grid = F.interpolate(grid, scale_factor=((h0 + 0.1) / m, (w0 + 0.1) / m), mode="bicubic", antialias=False)
+    grid = grid.permute(0, 2, 3, 1).reshape(1, h0 * w0, -1).to(pos.dtype)
+    return torch.cat([pos[:, :1], grid], dim=1)
 
 
 def _fingerprint(folder: Path) -> str:
@@ -56,6 +118,8 @@ class DinoV2Encoder(FrameEncoder):
         crop: tuple[int, int] | None = VIDEO_CROP,
         resize: tuple[int, int] | None = None,
         local_files_only: bool = False,
+        seed: int = 0,
+        pos_embed: Literal["transformers", "hub"] = "transformers",
     ):
         super().__init__()
         if variant not in HUB_IDS:
@@ -66,10 +130,19 @@ class DinoV2Encoder(FrameEncoder):
             raise RuntimeError("DINOv2 encoders need transformers (pip install citywalker installs it)") from None
         self.name = f"dinov2-{variant}"
         self.crop, self.resize = pp.as_pair(crop), pp.as_pair(resize)
+        if pos_embed not in ("transformers", "hub"):
+            raise ValueError(f"pos_embed must be 'transformers' or 'hub', got {pos_embed!r}")
+        self.pos_embed = pos_embed
         source = weights or HUB_IDS[variant]
         local = Path(source).expanduser()
         try:
-            if local.is_dir():
+            if source == "random":
+                self.model = _architecture(variant, seed)
+                self.weights_id = {"random_seed": seed}
+            elif source.startswith(CHECKPOINT_WEIGHTS):
+                self.model = _architecture(variant, seed)
+                self.weights_id = {"checkpoint": source[len(CHECKPOINT_WEIGHTS) :]}
+            elif local.is_dir():
                 self.model = Dinov2Model.from_pretrained(str(local), local_files_only=True)
                 self.weights_id = {"path": str(local.resolve()), "fingerprint": _fingerprint(local)}
             else:
@@ -82,6 +155,9 @@ class DinoV2Encoder(FrameEncoder):
             ) from None
         self.dim = int(self.model.config.hidden_size)
         self.patch = int(self.model.config.patch_size)
+        if pos_embed == "hub":
+            emb = self.model.embeddings
+            emb.interpolate_pos_encoding = types.MethodType(_hub_interpolate_pos_encoding, emb)
 
     def preprocess(self, frames: torch.Tensor) -> torch.Tensor:
         x = pp.resize(pp.center_crop(frames, self.crop), self.resize)
@@ -99,7 +175,7 @@ class DinoV2Encoder(FrameEncoder):
             "mean": list(pp.IMAGENET_MEAN),
             "std": list(pp.IMAGENET_STD),
             "token": "cls",
-        }
+        } | ({"pos_embed": "hub"} if self.pos_embed == "hub" else {})
 
 
 for _variant in HUB_IDS:
