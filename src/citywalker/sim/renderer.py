@@ -374,6 +374,10 @@ class Renderer:
         pedestrians: PedestrianInstances | None = None,
     ) -> np.ndarray:
         """RGB (height, width, 3) uint8 seen from camera-to-world `pose` (OpenCV axes) at simulated time t."""
+        with self.ctx:  # make this context current: another renderer in the process may have switched it
+            return self._render(pose, k, width, height, t, pedestrians)
+
+    def _render(self, pose, k, width, height, t, pedestrians) -> np.ndarray:
         import moderngl
 
         ctx = self.ctx
@@ -423,7 +427,8 @@ class Renderer:
             raise RuntimeError("render a frame before asking for its depth")
         fbo = self._last_fbo
         w, h = fbo.size
-        raw = fbo.read(components=1, attachment=-1, dtype="f4", alignment=1)
+        with self.ctx:
+            raw = fbo.read(components=1, attachment=-1, dtype="f4", alignment=1)
         d = np.frombuffer(raw, np.float32).reshape(h, w)[::-1]
         return depth_from_buffer(d)
 
