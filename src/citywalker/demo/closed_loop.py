@@ -1,0 +1,129 @@
+"""Stage 6b: closed-loop trials in a simulated city never seen in training — the fine-tuned policy and the
+straight-to-target baseline on the same seeded routes (forward, left, right, crossing, detour, crowd), with a
+perfect GPS and a noisy one.
+
+The work is cut into shards (one planner at one GPS level each), run in `plan.workers` processes into
+`<out>/closed-loop/shards/`, and merged into `closed_loop.json`, `closed_loop.md` and `closed_loop.png` with the
+benchmark's own summary, so the numbers equal one `citywalker closed-loop` run over everything.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from citywalker.demo.parallel import map_items
+from citywalker.demo.runner import Context, argv
+from citywalker.demo.train import FINE_TUNED
+
+# cost of a policy episode relative to a baseline one (it encodes a frame at every plan), to balance the shards
+POLICY_COST = 3.0
+
+
+def closed_loop_config(ctx: Context):
+    from citywalker.deploy.closed_loop import ClosedLoopConfig
+
+    c = ctx.plan.closed_loop
+    return ClosedLoopConfig(
+        episodes=c.episodes * len(c.scenarios),
+        scenarios=tuple(c.scenarios),
+        planners=("policy", "straight"),
+        gps_noise=tuple(c.gps_sigma_m),
+        city_seed=c.city_seed,
+        step_length=c.step_length_m,
+        max_v=c.step_length_m,
+        plan_hz=c.plan_hz,
+    )
+
+
+def _run_shard(item: tuple[Any, str, str]) -> str:
+    from citywalker.deploy.closed_loop import run_closed_loop
+
+    cfg, checkpoint, out = item
+    run_closed_loop(cfg, checkpoint if "policy" in cfg.planners else None, out, progress=False)
+    return out
+
+
+def shards(cfg, root: Path) -> list[tuple[Any, Path, float]]:
+    """(config, folder, cost) per planner × GPS level."""
+    out = []
+    for noise in cfg.gps_noise:
+        for planner in cfg.planners:
+            sub = replace(cfg, planners=(planner,), gps_noise=(noise,), plot_episodes=0)
+            cost = cfg.episodes * (POLICY_COST if planner == "policy" else 1.0)
+            out.append((sub, root / "shards" / f"{planner}-gps{noise:g}", cost))
+    return sorted(out, key=lambda s: -s[2])
+
+
+def run_trials(ctx: Context) -> dict[str, Any]:
+    from citywalker.atomic import atomic_write_json, atomic_write_text
+    from citywalker.config import to_dict
+    from citywalker.deploy.closed_loop import load_done, markdown_table, plot_episodes, sim_config, summarise
+    from citywalker.sim.world import World
+
+    cfg = closed_loop_config(ctx)
+    cfg.validate()
+    root = ctx.layout.closed_loop
+    ckpt = str(ctx.layout.checkpoint(FINE_TUNED))
+    parts = shards(cfg, root)
+    map_items(
+        _run_shard, [(c, ckpt, str(p)) for c, p, _ in parts], ctx.plan.workers, "closed loop", "shard", ctx.progress
+    )
+    results = [r for _, p, _ in parts for r in load_done(p / "episodes.jsonl").values()]
+    order = {(n, float(g), s, e): i for i, (g, n, s, e) in enumerate(_jobs(cfg))}
+    results.sort(key=lambda r: order.get(r.key, len(order)))
+    rows = summarise(results)
+    atomic_write_json(root / "closed_loop.json", {"config": to_dict(cfg), "checkpoint": ckpt, "summary": rows})
+    note = (
+        f"Closed loop: {cfg.episodes} episodes per planner and GPS level, position from `{cfg.position_source}`, "
+        f"{cfg.pedestrians} pedestrians, city seed {cfg.city_seed}. Time to goal and path/route over successes.\n\n"
+    )
+    atomic_write_text(root / "closed_loop.md", note + markdown_table(rows))
+    world = World.generate(sim_config(cfg, cfg.gps_noise[0]).city, cfg.city_seed)
+    first = [r for r in results if r.gps_noise == cfg.gps_noise[0]]
+    picked = [r for p in cfg.planners for r in [x for x in first if x.planner == p][: cfg.plot_episodes]]
+    plot_episodes(world, picked, root / "closed_loop.png")
+    table = {f"{r['planner']}|{r['gps_noise']:g}|{r['group']}": r["success_rate"] for r in rows}
+    return {
+        "episodes": len(results),
+        "success": table,
+        "line": "success (all routes, GPS σ = "
+        + ", ".join(
+            f"{g:g} m: policy {100 * table.get(f'policy|{g:g}|all', 0):.0f} %, "
+            f"straight {100 * table.get(f'straight|{g:g}|all', 0):.0f} %"
+            for g in cfg.gps_noise
+        )
+        + f") → {root / 'closed_loop.md'}",
+    }
+
+
+def _jobs(cfg) -> list[tuple[float, str, str, int]]:
+    """The benchmark's episode order: (GPS level, planner, scenario, seed)."""
+    return [
+        (noise, name, cfg.scenarios[i % len(cfg.scenarios)], cfg.seed + i)
+        for noise in cfg.gps_noise
+        for i in range(cfg.episodes)
+        for name in cfg.planners
+    ]
+
+
+def closed_loop_commands(ctx: Context) -> list[list[str]]:
+    cfg = closed_loop_config(ctx)
+    cmd = argv(
+        "citywalker closed-loop",
+        checkpoint=ctx.layout.checkpoint(FINE_TUNED),
+        episodes=cfg.episodes,
+        scenarios=cfg.scenarios,
+        gps_noise=cfg.gps_noise,
+        city_seed=cfg.city_seed,
+        step_length=cfg.step_length,
+        plan_hz=cfg.plan_hz,
+        out=ctx.layout.closed_loop,
+    )
+    return [cmd]
+
+
+def load_summary(root: Path) -> dict[str, Any]:
+    return json.loads((root / "closed_loop.json").read_text())

@@ -1,0 +1,44 @@
+"""The demo's stages, in order (see `citywalker.demo`)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from citywalker.demo import closed_loop, features, label, offline, record, report, train
+from citywalker.demo.plan import DemoPlan, Layout, load_or_save_plan
+from citywalker.demo.runner import Context, Stage, run_stages
+
+STAGES = [
+    Stage("record-walks", "record synthetic web videos", record.record_walks, record.record_walks_commands),
+    Stage("label", "label the videos with VO and score the labels", label.label_videos, label.label_commands),
+    Stage(
+        "record-expert",
+        "record expert runs, test set and scenario flags",
+        record.record_expert,
+        record.record_expert_commands,
+    ),
+    Stage("features", "cache efficientnet-lite0 features", features.cache_all, features.cache_commands),
+    Stage("pretrain", "pre-train on the pseudo-labelled videos (zero-shot)", train.pretrain, train.pretrain_commands),
+    Stage("finetune", "fine-tune on the expert runs", train.finetune, train.finetune_commands),
+    Stage("evaluate", "offline benchmark (Table 1, Table 4)", offline.evaluate_offline, offline.offline_commands),
+    Stage(
+        "closed-loop", "closed-loop trials in an unseen city", closed_loop.run_trials, closed_loop.closed_loop_commands
+    ),
+    Stage("report", "write the report", report.write_report, report.report_commands),
+]
+STAGE_NAMES = [s.name for s in STAGES]
+
+
+def run_demo(
+    plan: DemoPlan,
+    out: str | Path = "demo-output",
+    only: list[str] | None = None,
+    redo: list[str] | None = None,
+    progress: bool = True,
+) -> Path:
+    """Run (or resume) the demo into `out`; returns the report's path."""
+    layout = Layout(Path(out))
+    plan = load_or_save_plan(layout, plan)
+    ctx = Context(plan, layout, progress)
+    run_stages(ctx, STAGES, only, redo)
+    return layout.report

@@ -1,0 +1,312 @@
+"""What a demo run makes, at which size: the scale presets and the folder layout under the output root.
+
+One `DemoPlan` fixes every size of the run (minutes of video, clips, model width, epochs, episodes); it is saved
+as `<out>/plan.yaml` on the first run and a later run into the same folder must ask for the same plan, so the
+outputs on disk always belong together. `--hours` changes the hours of web video of a preset, and the other sizes
+that follow from it (expert clips, epochs) stay those of the preset.
+
+Why these sizes: efficientnet-lite0 encodes 15–20 frames/s per core on a 2-core CPU, so the web videos are thinned
+to the label rate (1 Hz) before encoding, expert clips are recorded at 1 Hz poses, and the CPU scales use a small
+transformer (the paper's 16 × 768 configuration is for GPUs: `large`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from citywalker.config import ConfigError, from_dict, save_config, to_dict
+
+SCALES = ("tiny", "small", "medium", "large")
+
+
+@dataclass
+class VideoPlan:
+    """The synthetic "web" videos (`citywalker sim record-walks`).
+
+    Attributes:
+        hours: total hours of video, walking and driving together.
+        driving_fraction: share of the videos recorded from a car instead of a walker.
+        clip_minutes: length of each recorded video (a fresh city, light and crowd each).
+        width / height / fps: frame size and rate of the videos.
+        seed: seed of the recordings.
+    """
+
+    hours: float = 0.25
+    driving_fraction: float = 0.2
+    clip_minutes: float = 1.5
+    width: int = 320
+    height: int = 180
+    fps: int = 5
+    seed: int = 0
+
+
+@dataclass
+class LabelPlan:
+    """Labeling the videos with visual odometry (`citywalker label`).
+
+    Attributes:
+        backend: VO backend (`opencv` runs on any CPU).
+        vo_params: backend parameters; pixel thresholds of `opencv` are tuned for 640-pixel-wide frames, so
+            smaller videos get them scaled down (corner spacing, parallax, inliers, corner quality).
+        pose_rate_hz: rate of the VO poses (the paper ran DPVO at 5 Hz).
+        label_rate_hz: rate of the training labels; the labelled poses are thinned to it before encoding.
+    """
+
+    backend: str = "opencv"
+    vo_params: dict[str, Any] = field(
+        default_factory=lambda: {
+            "min_distance": 5,
+            "init_parallax_px": 5.0,
+            "kf_parallax_px": 8.0,
+            "min_inliers": 20,
+            "quality": 0.001,
+        }
+    )
+    pose_rate_hz: float = 5.0
+    label_rate_hz: float = 1.0
+
+
+@dataclass
+class ExpertPlan:
+    """Expert robot runs for fine-tuning and the held-out test set (`citywalker sim record-expert`).
+
+    Attributes:
+        train_clips / val_clips / test_clips: routes recorded for each split (scenarios cycled).
+        width / height: the robot camera's frames (the closed-loop robot's camera: 320 × 240, 0.5 m high).
+        fps: frame rate of the expert videos.
+        pose_hz: rate of the expert poses (= the label rate: only those frames are encoded).
+        seed: seed of the recordings (the test routes differ from the fine-tuning ones).
+    """
+
+    train_clips: int = 18
+    val_clips: int = 2
+    test_clips: int = 8
+    width: int = 320
+    height: int = 240
+    fps: int = 5
+    pose_hz: float = 1.0
+    seed: int = 1
+
+    @property
+    def clips(self) -> int:
+        return self.train_clips + self.val_clips + self.test_clips
+
+
+@dataclass
+class TrainPlan:
+    """Pre-training on the pseudo-labelled videos, then fine-tuning on the expert train split.
+
+    Attributes:
+        width / depth / heads / ff_dim: size of the transformer.
+        pretrain_epochs / finetune_epochs: epochs of each phase.
+        pretrain_lr / finetune_lr: peak learning rates (cosine schedule).
+        batch_size: samples per step.
+        stride: label steps between training windows (1 = every window; targets are drawn anew each epoch).
+        encoder: the frozen image encoder.
+        threads: torch threads while training (0 = torch's default).
+    """
+
+    width: int = 128
+    depth: int = 4
+    heads: int = 4
+    ff_dim: int = 512
+    pretrain_epochs: int = 15
+    finetune_epochs: int = 15
+    pretrain_lr: float = 5e-4
+    finetune_lr: float = 2e-4
+    batch_size: int = 32
+    stride: int = 1
+    encoder: str = "efficientnet-lite0"
+    threads: int = 0
+
+
+@dataclass
+class ClosedLoopPlan:
+    """Closed-loop trials in the simulator (`citywalker closed-loop`).
+
+    Attributes:
+        scenarios: route kinds to run (the paper's forward / left / right, and crossings, detours, crowds).
+        episodes: episodes per scenario, for every method.
+        gps_sigma_m: GPS noise levels (σ of the white noise, metres); 0 is a perfect GPS.
+        city_seed: the closed-loop city (never seen in training).
+        step_length_m: the robot's metres per label step (its cruise speed × 1 s; the expert's pace).
+        plan_hz: how often the policy re-plans (each plan encodes one frame).
+    """
+
+    scenarios: tuple[str, ...] = ("forward", "left", "right", "crossing", "detour", "crowd")
+    episodes: int = 3
+    gps_sigma_m: tuple[float, ...] = (0.0, 2.5)
+    city_seed: int = 777
+    step_length_m: float = 1.1
+    plan_hz: float = 2.0
+
+
+@dataclass
+class DemoPlan:
+    """Every size of one demo run (see the module docstring)."""
+
+    scale: str = "small"
+    video: VideoPlan = field(default_factory=VideoPlan)
+    label: LabelPlan = field(default_factory=LabelPlan)
+    expert: ExpertPlan = field(default_factory=ExpertPlan)
+    train: TrainPlan = field(default_factory=TrainPlan)
+    closed_loop: ClosedLoopPlan = field(default_factory=ClosedLoopPlan)
+    workers: int = 2
+    """processes for the parallel stages (recording, labeling, encoding, closed loop)"""
+
+    def validate(self) -> None:
+        if self.video.hours <= 0:
+            raise ValueError("video.hours must be > 0")
+        if self.expert.train_clips < 1 or self.expert.test_clips < 1:
+            raise ValueError("expert.train_clips and expert.test_clips must be ≥ 1")
+        if self.workers < 1:
+            raise ValueError("workers must be ≥ 1")
+
+
+def preset(scale: str) -> DemoPlan:
+    """The plan of a named scale: tiny (CI, ≤ 3 min), small (default, ≤ 20 min on 2 CPU cores), medium, large (GPU)."""
+    if scale not in SCALES:
+        raise ValueError(f"unknown scale {scale!r}; choose from {', '.join(SCALES)}")
+    if scale == "tiny":
+        return DemoPlan(
+            scale=scale,
+            video=VideoPlan(hours=2.0 / 60, driving_fraction=0.34, clip_minutes=0.67),
+            expert=ExpertPlan(train_clips=4, val_clips=0, test_clips=2),
+            train=TrainPlan(width=64, depth=2, heads=4, ff_dim=128, pretrain_epochs=3, finetune_epochs=3),
+            closed_loop=ClosedLoopPlan(scenarios=("forward", "left", "right"), episodes=1, gps_sigma_m=(0.0, 2.5)),
+        )
+    if scale == "small":
+        return DemoPlan(scale=scale)
+    if scale == "medium":
+        return DemoPlan(
+            scale=scale,
+            video=VideoPlan(hours=1.0, clip_minutes=3.0, width=480, height=270),
+            expert=ExpertPlan(train_clips=48, val_clips=4, test_clips=16),
+            train=TrainPlan(width=256, depth=6, heads=8, ff_dim=1024, pretrain_epochs=20, finetune_epochs=20),
+            closed_loop=ClosedLoopPlan(episodes=6),
+        )
+    return DemoPlan(
+        scale=scale,
+        video=VideoPlan(hours=10.0, clip_minutes=10.0, width=640, height=360, fps=30),
+        label=LabelPlan(vo_params={}),
+        expert=ExpertPlan(train_clips=240, val_clips=20, test_clips=80, fps=15),
+        train=TrainPlan(
+            width=768,
+            depth=16,
+            heads=8,
+            ff_dim=3072,
+            pretrain_epochs=10,
+            finetune_epochs=10,
+            pretrain_lr=2e-4,
+            finetune_lr=5e-5,
+            batch_size=32,
+        ),
+        closed_loop=ClosedLoopPlan(episodes=20, gps_sigma_m=(0.0, 2.5, 5.0)),
+        workers=8,
+    )
+
+
+def make_plan(scale: str = "small", hours: float | None = None, workers: int | None = None) -> DemoPlan:
+    """A preset with the command line's changes (`--hours`, `--workers`)."""
+    plan = preset(scale)
+    if hours is not None:
+        plan.video.hours = float(hours)
+    if workers is not None:
+        plan.workers = int(workers)
+    plan.validate()
+    return plan
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Where each stage writes, under the output root."""
+
+    root: Path
+
+    @property
+    def plan(self) -> Path:
+        return self.root / "plan.yaml"
+
+    @property
+    def stages(self) -> Path:
+        """One `<stage>.json` per finished stage: its summary; its presence means the stage is complete."""
+        return self.root / "stages"
+
+    @property
+    def walks(self) -> Path:
+        """record-walks output: videos/, gt/, annotations/, meta/."""
+        return self.root / "walks"
+
+    @property
+    def web(self) -> Path:
+        """The labelled videos (VO poses at the pose rate)."""
+        return self.root / "web"
+
+    @property
+    def web_labels(self) -> Path:
+        """The labelled videos thinned to the label rate: what the feature cache and pre-training read."""
+        return self.root / "web-1hz"
+
+    @property
+    def expert(self) -> Path:
+        return self.root / "expert"
+
+    @property
+    def configs(self) -> Path:
+        return self.root / "configs"
+
+    @property
+    def runs(self) -> Path:
+        return self.root / "runs"
+
+    def run(self, name: str) -> Path:
+        return self.runs / name
+
+    def checkpoint(self, name: str) -> Path:
+        return self.runs / name / "last.ckpt"
+
+    @property
+    def offline(self) -> Path:
+        return self.root / "eval"
+
+    @property
+    def closed_loop(self) -> Path:
+        return self.root / "closed-loop"
+
+    @property
+    def report(self) -> Path:
+        return self.root / "report.md"
+
+
+def load_or_save_plan(layout: Layout, plan: DemoPlan) -> DemoPlan:
+    """Save the plan in a new output folder; in an existing one, refuse a different plan (mixed outputs)."""
+    import yaml
+
+    if layout.plan.exists():
+        try:
+            old = from_dict(DemoPlan, yaml.safe_load(layout.plan.read_text()) or {}, str(layout.plan))
+        except (OSError, yaml.YAMLError, ConfigError) as e:
+            raise ConfigError(f"{layout.plan}: cannot read the saved plan ({e}); remove it or pick --out") from e
+        if to_dict(old) != to_dict(plan):
+            diff = _diff(to_dict(old), to_dict(plan))
+            raise ConfigError(
+                f"{layout.root} holds a run of another plan ({'; '.join(diff[:4])}); "
+                "use another --out, or the same --scale/--hours as before"
+            )
+        return old
+    layout.root.mkdir(parents=True, exist_ok=True)
+    save_config(plan, layout.plan)
+    return plan
+
+
+def _diff(a: dict, b: dict, prefix: str = "") -> list[str]:
+    out = []
+    for k in sorted(set(a) | set(b)):
+        va, vb = a.get(k), b.get(k)
+        if isinstance(va, dict) and isinstance(vb, dict):
+            out += _diff(va, vb, f"{prefix}{k}.")
+        elif va != vb:
+            out.append(f"{prefix}{k}: {va} → {vb}")
+    return out

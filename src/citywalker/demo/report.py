@@ -1,0 +1,216 @@
+"""Stage 7: `<out>/report.md` — the run in one page: data, label quality, the offline tables, the closed loop,
+what they show, and the command that redoes each stage.
+
+The offline tables and the closed-loop table are taken from the reports their own commands wrote (so the demo
+never re-types a number), with headings demoted and image links made relative to the demo folder.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+from pathlib import Path
+from typing import Any
+
+from citywalker.atomic import atomic_write_text
+from citywalker.demo.runner import Context, argv, command_text
+
+KEY_SCENARIOS = ("crossing", "detour", "crowd")
+
+
+def machine() -> str:
+    """CPU model, core count and GPU (or none): the numbers of a run mean little without them."""
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    gpu = "no GPU"
+    try:
+        import torch
+
+        if torch.cuda.is_available():
+            gpu = f"GPU {torch.cuda.get_device_name(0)}"
+    except Exception:  # the report must not fail on a broken CUDA install
+        pass
+    return f"{os.cpu_count()}-core CPU ({cpu}), {gpu}"
+
+
+def embed(md_path: Path, root: Path, start: str, stop: str | None = None, skip_title: bool = True) -> list[str]:
+    """Lines of another report from the first line starting with `start` up to (not including) `stop`,
+    headings demoted by two levels and image links rewritten relative to `root`."""
+    lines = md_path.read_text().splitlines()
+    try:
+        i = next(k for k, ln in enumerate(lines) if ln.startswith(start))
+    except StopIteration:
+        return [f"*({md_path} has no section {start!r})*"]
+    j = next((k for k, ln in enumerate(lines[i + 1 :], i + 1) if stop and ln.startswith(stop)), len(lines))
+    rel = os.path.relpath(md_path.parent, root)
+    out = []
+    for ln in lines[i:j]:
+        if ln.startswith("#"):
+            ln = "##" + ln
+        if ln.startswith("![") and "](" in ln and "://" not in ln:
+            alt, target = ln.split("](", 1)
+            ln = f"{alt}]({rel}/{target}"
+        out.append(ln)
+    return out
+
+
+def _fmt(v: Any, digits: int = 1, unit: str = "") -> str:
+    if v is None or (isinstance(v, float) and v != v):
+        return "n/a"
+    return f"{v:.{digits}f}{unit}"
+
+
+def label_section(ctx: Context) -> list[str]:
+    import json
+
+    q = json.loads((ctx.layout.root / "label-quality.json").read_text())
+    head = (
+        "| clip | segments | frames tracked | path (m) | ATE RMSE (m) | ATE (% of path) | RPE trans. (%) | "
+        "RPE rot. (°/frame) |"
+    )
+    lines = [head, "|---|---|---|---|---|---|---|---|"]
+    for cid, c in q["clips"].items():
+        if c.get("status") != "ok":
+            lines.append(f"| {cid} | — | 0 % | — | failed: {c.get('error')} | | | |")
+            continue
+        lines.append(
+            f"| {cid} | {c['segments']} | {_fmt(c.get('tracked_pct'), 0, ' %')} | {_fmt(c.get('path_length_m'), 0)} "
+            f"| {_fmt(c.get('ate_rmse_m'), 3)} | {_fmt(c.get('ate_percent'), 2)} | "
+            f"{_fmt(c.get('rpe_trans_percent'), 2)} | {_fmt(c.get('rpe_rot_deg_per_frame'), 3)} |"
+        )
+    p = q["pooled"]
+    lines.append(
+        f"| **all clips** | | {_fmt(p.get('tracked_pct'), 0, ' %')} | {_fmt(p.get('path_length_m'), 0)} | "
+        f"**{_fmt(p.get('ate_rmse_m'), 3)}** | **{_fmt(p.get('ate_percent'), 2)}** | "
+        f"{_fmt(p.get('rpe_trans_percent'), 2)} | {_fmt(p.get('rpe_rot_deg_per_frame'), 3)} |"
+    )
+    return lines
+
+
+def findings(ctx: Context) -> list[str]:
+    """The claims of the paper checked on this run, each stated as measured (true or not)."""
+    import json
+
+    out = []
+    off = ctx.summary("evaluate")["scores"]
+
+    def mean(name: str, attr: str = "maoe") -> float | None:
+        return off.get(name, {}).get("Mean", {}).get(attr)
+
+    ft, zs = mean("fine-tuned"), mean("zero-shot")
+    floors = {n: mean(n) for n in off if n not in ("fine-tuned", "zero-shot")}
+    best_floor = min((v for v in floors.values() if v is not None), default=None)
+    floor_txt = ", ".join(f"{n} {_fmt(v, 1, '°')}" for n, v in floors.items())
+    beats = ft is not None and best_floor is not None and ft < best_floor
+    verdict = "beats every floor" if beats else "does NOT beat the best floor"
+    out.append(
+        f"- Offline (scenario-mean MAOE, lower is better): fine-tuned {_fmt(ft, 1, '°')}, zero-shot "
+        f"{_fmt(zs, 1, '°')}; floors: {floor_txt}. The fine-tuned model {verdict}"
+        + (
+            f"; fine-tuning {'improves' if ft < zs else 'does not improve'} on zero-shot."
+            if ft is not None and zs is not None
+            else "."
+        )
+    )
+    cl = json.loads((ctx.layout.closed_loop / "closed_loop.json").read_text())["summary"]
+    rate = {(r["planner"], r["gps_noise"], r["group"]): r["success_rate"] for r in cl}
+    levels = sorted({r["gps_noise"] for r in cl})
+    for g in levels:
+        parts, wins = [], []
+        for s in (*KEY_SCENARIOS, "all"):
+            p, b = rate.get(("policy", g, s)), rate.get(("straight", g, s))
+            if p is None or b is None:
+                continue
+            parts.append(f"{s} {100 * p:.0f} % vs {100 * b:.0f} %")
+            if s != "all":
+                wins.append(p > b)
+        if not parts:
+            continue
+        claim = (
+            "the policy beats straight-to-target on all of crossings, detours and crowds"
+            if wins and all(wins)
+            else "the policy does NOT beat straight-to-target on every one of crossings, detours and crowds"
+            if wins
+            else "crossings, detours and crowds were not run"
+        )
+        head = f"- Closed loop, GPS σ = {g:g} m (success, policy vs straight-to-target)"
+        out.append(f"{head}: {'; '.join(parts)} — {claim}.")
+    return out
+
+
+def write_report(ctx: Context) -> dict[str, Any]:
+    lay, plan = ctx.layout, ctx.plan
+    from citywalker.demo.pipeline import STAGES
+
+    rows = []
+    for st in STAGES:
+        if st.name == "report":
+            continue
+        s = ctx.summary(st.name)
+        rows.append(f"| {st.title} | {s['seconds']:.0f} s | {s.get('line', '')} |")
+    total = sum(ctx.summary(st.name)["seconds"] for st in STAGES if st.name != "report")
+    walks, expert = ctx.summary("record-walks"), ctx.summary("record-expert")
+    lines = [
+        "# CityWalker in miniature: demo report",
+        "",
+        f"- Scale `{plan.scale}`: {walks['minutes']:.1f} min of synthetic web video ({walks['walking']} walking, "
+        f"{walks['driving']} driving, {plan.video.width}×{plan.video.height} at {plan.video.fps} fps), "
+        f"{sum(expert['ok_clips'].values())} expert runs {expert['ok_clips']}; model {plan.train.width} wide × "
+        f"{plan.train.depth} layers on `{plan.train.encoder}` features.",
+        f"- Machine: {machine()}; {plan.workers} worker processes; stages took {total / 60:.1f} min in all.",
+        "- The web videos are labelled by visual odometry alone; the simulator's ground truth is used only to score "
+        "those labels. The test routes and the closed-loop city were never seen in training.",
+        "",
+        "## What this run shows",
+        "",
+        *findings(ctx),
+        "",
+        "## Stages",
+        "",
+        "| stage | time | result |",
+        "|---|---|---|",
+        *rows,
+        "",
+        "## Label quality: VO labels against the simulator's ground truth",
+        "",
+        f"ATE after Sim(3) alignment per tracked segment (each has its own scale), pooled per clip; RPE between "
+        f"consecutive poses at {plan.label.pose_rate_hz:g} Hz. Frames tracked: pose rows written ÷ frames sampled.",
+        "",
+        *label_section(ctx),
+        "",
+        "## Offline benchmark: held-out expert test routes",
+        "",
+        *embed(lay.offline / "report.md", lay.root, "- ", "## Table 1"),
+        "",
+        *embed(lay.offline / "report.md", lay.root, "## Table 1", "## Methods"),
+        "",
+        *embed(lay.offline / "report.md", lay.root, "## Plots"),
+        "",
+        "## Closed loop in the simulator",
+        "",
+        *embed(lay.closed_loop / "closed_loop.md", lay.root, "Closed loop"),
+        "",
+        f"![closed loop]({os.path.relpath(lay.closed_loop / 'closed_loop.png', lay.root)})",
+        "",
+        "## Rerun any stage alone",
+        "",
+        "```bash",
+    ]
+    for st in STAGES:
+        if st.name == "report":
+            continue
+        lines.append(f"# {st.title}")
+        lines += [command_text(c) for c in st.commands(ctx)]
+    lines.append("```")
+    atomic_write_text(lay.report, "\n".join(lines).rstrip() + "\n")
+    return {"report": str(lay.report), "line": str(lay.report)}
+
+
+def report_commands(ctx: Context) -> list[list[str]]:
+    return [argv("citywalker demo", out=ctx.layout.root, scale=ctx.plan.scale, only="report")]
