@@ -1,0 +1,112 @@
+"""Deployment latency: one policy step with a rolling cache of encoded frames vs re-encoding all 5 frames.
+
+At the paper's configuration — DINOv2 ViT-B/14 (random weights, built from its transformers config; the
+reference's torch.hub position-embedding resampling), 360×640 frames centre-cropped to 350×630, the 16 × 768
+network, batch 1 — a stream of frames is fed to the policy two ways, in the same run:
+- `reencode` (the reference's way): every step encodes the last 5 frames, then runs the network;
+- `rolling` (citywalker's runtime): every step encodes only the newest frame, keeps the last 5 encodings, then
+  runs the network on them.
+Both must give the same waypoints (max |difference| reported). Steps of the two ways are interleaved so that
+both see the same machine load; the speedup is given on wall time and on process CPU time. Then steps/s of
+both with EfficientNet-Lite0 (224×224) and the cpu_small network (4 × 256).
+
+    python bench/policy_latency.py [--steps 2] [--threads 2]
+
+The last line of standard output is the JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+from collections import deque
+
+import torch
+
+from citywalker.models import CityWalkerModel, EncoderConfig, ModelConfig, Policy, PolicyConfig
+
+
+def make_policy(enc_cfg: EncoderConfig, model_cfg: ModelConfig) -> Policy:
+    encoder = enc_cfg.build()
+    torch.manual_seed(0)
+    model = CityWalkerModel(model_cfg, encoder.dim)
+    cfg = PolicyConfig(model=model_cfg, encoder=enc_cfg, encoder_dim=encoder.dim, encoder_key=encoder.key)
+    return Policy(model, encoder, cfg)
+
+
+def _timed(fn):
+    w, c = time.perf_counter(), time.process_time()
+    out = fn()
+    return out, time.perf_counter() - w, time.process_time() - c
+
+
+def compare(policy: Policy, steps: int) -> dict:
+    """Both ways over the same frames; steps interleaved so that both see the same machine load."""
+    g = torch.Generator().manual_seed(0)
+    frames = torch.rand(4 + steps, 3, 360, 640, generator=g)
+    coords = torch.randn(1, 6, 2, generator=g)
+    coords[:, 4] = 0
+    wall = {"reencode": 0.0, "rolling": 0.0}
+    cpu = {"reencode": 0.0, "rolling": 0.0}
+    diff = 0.0
+    with torch.no_grad():
+        # rolling cache: filled with t−4 … t−1 once (not timed: it happens once per run), then one frame per step
+        cache = deque((policy.encode(f[None, None])[0, 0] for f in frames[:4]), maxlen=5)
+
+        def rolling_step(t: int) -> torch.Tensor:
+            cache.append(policy.encode(frames[t][None, None])[0, 0])
+            return policy.predict_features(torch.stack(list(cache))[None], coords)[0]
+
+        for t in range(4, 4 + steps):
+            ref, w, c = _timed(lambda t=t: policy.predict(frames[t - 4 : t + 1][None], coords)[0])  # 5 frames
+            wall["reencode"], cpu["reencode"] = wall["reencode"] + w, cpu["reencode"] + c
+            out, w, c = _timed(lambda t=t: rolling_step(t))
+            wall["rolling"], cpu["rolling"] = wall["rolling"] + w, cpu["rolling"] + c
+            diff = max(diff, (ref - out).abs().max().item())
+    return {
+        "encoder": policy.encoder_key,
+        "reencode_ms_per_step": round(wall["reencode"] / steps * 1000, 1),
+        "rolling_ms_per_step": round(wall["rolling"] / steps * 1000, 1),
+        "reencode_steps_per_s": round(steps / wall["reencode"], 3),
+        "rolling_steps_per_s": round(steps / wall["rolling"], 3),
+        "speedup": round(wall["reencode"] / wall["rolling"], 2),
+        "speedup_cpu_time": round(cpu["reencode"] / cpu["rolling"], 2),
+        "max_abs_waypoint_diff": diff,
+        "steps": steps,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=2, help="timed steps at the paper's configuration")
+    ap.add_argument("--lite-steps", type=int, default=10, help="timed steps with efficientnet-lite0")
+    ap.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    args = ap.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    paper = make_policy(
+        EncoderConfig("dinov2-base", {"weights": "random", "crop": [350, 630], "pos_embed": "hub"}), ModelConfig()
+    )
+    res_paper = compare(paper, args.steps)
+    print("paper", res_paper, flush=True)
+    del paper
+    lite = make_policy(EncoderConfig("efficientnet-lite0"), ModelConfig(width=256, depth=4, heads=4, ff_dim=1024))
+    res_lite = compare(lite, args.lite_steps)
+    print("efficientnet-lite0", res_lite, flush=True)
+    out = {
+        "bench": "policy_latency",
+        "machine": f"{platform.machine()}, {torch.get_num_threads()} torch threads, no GPU",
+        "batch": 1,
+        "frame": [360, 640],
+        "goal_speedup": 4.5,
+        "paper_dinov2_base": res_paper,
+        "efficientnet_lite0": res_lite,
+        "meets_goal": res_paper["speedup"] >= 4.5 and res_paper["max_abs_waypoint_diff"] < 1e-4,
+    }
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()
