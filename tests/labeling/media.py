@@ -79,3 +79,21 @@ def write_audio_only(path: Path, seconds: float = 1.0) -> Path:
         container.mux(packet)
     container.close()
     return path
+
+
+def kitti_frames(kitti: Path, indices, size: tuple[int, int] | None = None) -> list[np.ndarray]:
+    """KITTI greyscale frames as RGB, optionally resized to (width, height)."""
+    import cv2
+
+    out = []
+    for i in indices:
+        g = cv2.imread(str(kitti / "image_0" / f"{i:06d}.png"), cv2.IMREAD_GRAYSCALE)
+        if size is not None:
+            g = cv2.resize(g, size, interpolation=cv2.INTER_AREA)
+        out.append(cv2.cvtColor(g, cv2.COLOR_GRAY2RGB))
+    return out
+
+
+def write_frames(path: Path, frames: list[np.ndarray], pts_s, **kwargs) -> Path:
+    h, w = frames[0].shape[:2]
+    return write_video(path, pts_s, width=w, height=h, frames=frames, **kwargs)

@@ -33,7 +33,9 @@ def bundle_adjust(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Refine cameras (M, 3, 4) and points (N, 3) from observations (cam_idx, pt_idx, uv pixels).
 
-    The first `n_fixed` cameras do not move. Returns (cams, points, residual norms (K,) in pixels).
+    The first `n_fixed` cameras do not move. With `n_fixed == 1` the scale is held instead by keeping the
+    distance between the first two camera centres (to first order, each step). Returns (cams, points,
+    residual norms (K,) in pixels).
     """
     cams = cams.astype(np.float64).copy()
     points = points.astype(np.float64).copy()
@@ -56,11 +58,15 @@ def bundle_adjust(
         return float(cost), w
 
     res, xc = residuals(cams, points)
+    front = xc[:, 2] > 1e-9  # observations behind a camera (bad tracks) take no part
+    if not front.all():
+        cam_idx, pt_idx, uv = cam_idx[front], pt_idx[front], uv[front]
+        res, xc = res[front], xc[front]
+    if len(uv) == 0:
+        return cams, points, np.zeros(0)
     cost, w = robust_cost(res)
     for _ in range(iterations):
         z = xc[:, 2]
-        if (z <= 1e-9).any():
-            break
         # d(pixel)/d(camera-frame point), (K, 2, 3)
         dp = np.zeros((len(z), 2, 3))
         dp[:, 0, 0] = fx / z
@@ -81,7 +87,7 @@ def bundle_adjust(
         gp = np.zeros((n, 3))
         np.add.at(gp, pt_idx, np.einsum("kai,ka->ki", jp * wk, res))
         improved = False
-        for _try in range(4):
+        for _try in range(8):
             u_d = u_blocks + lam * np.eye(6) * (1 + np.einsum("kii->ki", u_blocks)[:, :, None])
             v_d = v_blocks + lam * np.eye(3) * (1 + np.einsum("kii->ki", v_blocks)[:, :, None])
             v_inv = np.linalg.inv(v_d + 1e-9 * np.eye(3))
@@ -95,6 +101,12 @@ def bundle_adjust(
                 s[6 * c : 6 * c + 6, 6 * c : 6 * c + 6] = u_d[c]
             s -= np.einsum("ank,bnk->ab", wv, wmat)
             rhs = -gc.reshape(-1) + np.einsum("ank,nk->a", wv, gp)
+            if n_fixed == 1 and m > 1:
+                # gauge: no motion of camera 1's centre along the baseline from camera 0
+                b = cams[1, :, :3].T @ -cams[1, :, 3] - cams[0, :, :3].T @ -cams[0, :, 3]
+                v = np.zeros(6 * m)
+                v[9:12] = cams[1, :, :3] @ (b / max(np.linalg.norm(b), 1e-12))
+                s += 1e6 * (np.trace(s) / len(s)) * np.outer(v, v)
             f = slice(6 * n_fixed, 6 * m)
             dc = np.zeros(6 * m)
             try:
@@ -119,4 +131,6 @@ def bundle_adjust(
             lam *= 10
         if not improved or free == 0:
             break
-    return cams, points, np.linalg.norm(res, axis=1)
+    full = np.full(len(front), np.inf)
+    full[front] = np.linalg.norm(res, axis=1)
+    return cams, points, full

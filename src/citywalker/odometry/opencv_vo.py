@@ -29,7 +29,8 @@ from citywalker.odometry.bundle import bundle_adjust
 
 @dataclass
 class OpenCVVOConfig:
-    """Parameters of the OpenCV backend. Pixel values are at the working size (after `max_width`).
+    """Parameters of the OpenCV backend. Distances between corners and parallax thresholds are pixels of a
+    640 px wide frame (scaled to the working width); tracking and reprojection thresholds are pixels as they are.
 
     Attributes:
         max_features: corners kept per image (GFTT).
@@ -48,32 +49,38 @@ class OpenCVVOConfig:
         min_angle_deg: smallest angle between the two rays of a triangulated point.
         min_inliers: fewer PnP / essential-matrix inliers than this is tracking loss.
         cut_fraction: losing more than this fraction of tracks in one frame is a cut.
+        cut_ncc: a frame whose 32×18 thumbnail correlates less than this with the previous frame's is a cut
+            (a change of scene: KITTI at 2.5 Hz stays above 0.3); so is tracking lost below twice this.
         black_level: frames whose mean luma is below this are black.
         flat_std: frames whose luma standard deviation is below this are blank.
         max_init_frames: frames to wait for parallax before restarting initialisation.
         min_segment_poses: segments shorter than this are dropped (too short to be a trajectory).
         pure_rotation_deg: a frame turning more than this with almost no parallax counts as pure rotation.
-        ba_window: keyframes refined together by local bundle adjustment at each new keyframe (0: off); the
-            oldest of the window stays fixed and the distance from it to the next one keeps the scale.
+        refine_to_keyframe: re-track each point from the image of the keyframe it was born in (less drift).
+        refine_max_px: largest disagreement between chained and re-tracked positions before a track is dropped.
+        ba_window: keyframes refined together by local bundle adjustment at each new keyframe (0: off, the
+            default: on KITTI-07 it fits the images better but the ground truth worse, see docs/labeling.md);
+            the oldest keyframe of the window stays fixed and the distance from it to the next keeps the scale.
         ba_iterations: Levenberg–Marquardt iterations per adjustment.
         max_width: frames wider than this are scaled down first.
     """
 
     max_features: int = 600
-    min_distance: int = 10
-    quality: float = 0.005
+    min_distance: int = 6
+    quality: float = 0.001
     lk_window: int = 21
-    lk_levels: int = 3
+    lk_levels: int = 4
     fb_max_px: float = 1.0
     ransac_px: float = 1.0
     pnp_px: float = 2.0
     reproj_max_px: float = 2.0
-    init_parallax_px: float = 10.0
-    kf_parallax_px: float = 15.0
+    init_parallax_px: float = 6.0
+    kf_parallax_px: float = 8.0
     kf_min_points: int = 150
     min_angle_deg: float = 1.0
     min_inliers: int = 30
-    cut_fraction: float = 0.7
+    cut_fraction: float = 0.9
+    cut_ncc: float = 0.25
     black_level: float = 12.0
     flat_std: float = 3.0
     max_init_frames: int = 30
@@ -81,7 +88,7 @@ class OpenCVVOConfig:
     pure_rotation_deg: float = 0.5
     refine_to_keyframe: bool = True
     refine_max_px: float = 2.0
-    ba_window: int = 6
+    ba_window: int = 0
     ba_iterations: int = 5
     max_width: int | None = 1280
 
@@ -110,6 +117,9 @@ class OpenCVVO(OdometryBackend):
 class _Tracker:
     def __init__(self, cfg: OpenCVVOConfig, k: np.ndarray):
         self.cfg = cfg
+        self.px = 1.0  # width / 640, set by the first frame
+        self.thumb: np.ndarray | None = None  # normalised thumbnail of the previous frame (cut detection)
+        self.ncc = 1.0
         self.k = k.astype(np.float64)
         self.k_inv = np.linalg.inv(self.k)
         self.lk = dict(
@@ -119,7 +129,7 @@ class _Tracker:
         )
         self.segments: list[TrackedSegment] = []
         self.n_frames = self.n_black = self.n_unposed = self.n_dropped_segments = 0
-        self.n_keyframes = self.n_pure_rotation = 0
+        self.n_keyframes = self.n_pure_rotation = self.n_init_restarts = 0
         self.tracked: list[int] = []
         self.inlier_ratio: list[float] = []
         self.reasons: dict[str, int] = {}
@@ -175,6 +185,7 @@ class _Tracker:
             "black_frames": self.n_black,
             "dropped_short_segments": self.n_dropped_segments,
             "keyframes": self.n_keyframes,
+            "init_restarts": self.n_init_restarts,
             "pure_rotation_frames": self.n_pure_rotation,
             "tracked_points_mean": float(np.mean(self.tracked)) if self.tracked else 0.0,
             "inlier_ratio_mean": float(np.mean(self.inlier_ratio)) if self.inlier_ratio else 0.0,
@@ -188,13 +199,23 @@ class _Tracker:
             img = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
         if img.mean() < self.cfg.black_level or img.std() < self.cfg.flat_std:
             self.n_black += 1
+            self.thumb = None
             if self.state != "empty":
                 self.finish("black_frame")
             return
+        thumb = cv2.resize(img, (32, 18), interpolation=cv2.INTER_AREA).astype(np.float32)
+        thumb = (thumb - thumb.mean()) / (thumb.std() + 1e-6)
+        self.ncc = float((thumb * self.thumb).mean()) if self.thumb is not None else 1.0
+        self.thumb = thumb
         if self.state == "empty":
+            self.px = img.shape[1] / 640.0
             self._start(t, img)
             return
         n_before = len(self.pts)
+        if self.ncc < self.cfg.cut_ncc:
+            self.finish("cut")
+            self._start(t, img)
+            return
         self._track(img)
         if n_before and len(self.pts) < (1 - self.cfg.cut_fraction) * n_before and n_before >= 2 * self.cfg.min_inliers:
             self.finish("cut")
@@ -222,9 +243,10 @@ class _Tracker:
         if want < self.cfg.max_features // 10:
             return
         mask = np.full(img.shape[:2], 255, np.uint8)
+        dist = max(2, int(round(self.cfg.min_distance * self.px)))
         for x, y in self.pts.astype(int):
-            cv2.circle(mask, (int(x), int(y)), self.cfg.min_distance, 0, -1)
-        c = cv2.goodFeaturesToTrack(img, want, self.cfg.quality, self.cfg.min_distance, mask=mask, blockSize=5)
+            cv2.circle(mask, (int(x), int(y)), dist, 0, -1)
+        c = cv2.goodFeaturesToTrack(img, want, self.cfg.quality, dist, mask=mask, blockSize=5)
         if c is None:
             return
         c = c.reshape(-1, 2).astype(np.float32)
@@ -279,24 +301,26 @@ class _Tracker:
     def _try_init(self, t: float, img: np.ndarray) -> None:
         cfg = self.cfg
         self.buffer.append((t, self.tid.copy(), self.pts.copy()))
-        if len(self.pts) < 2 * cfg.min_inliers or len(self.buffer) > cfg.max_init_frames:
+        lost = len(self.pts) < 0.6 * len(self.buffer[0][1])  # the reference view is fading: start again here
+        if len(self.pts) < 2 * cfg.min_inliers or len(self.buffer) > cfg.max_init_frames or lost:
             self.n_unposed += len(self.buffer) - 1
-            self.reasons["no_parallax"] = self.reasons.get("no_parallax", 0) + (len(self.pts) >= 2 * cfg.min_inliers)
+            self.n_init_restarts += 1
             self._start(t, img)
             return
-        if np.median(np.linalg.norm(self.pts - self.kf_pts, axis=1)) < cfg.init_parallax_px:
+        if np.median(np.linalg.norm(self.pts - self.kf_pts, axis=1)) < cfg.init_parallax_px * self.px:
             return
         e, mask = cv2.findEssentialMat(self.kf_pts, self.pts, self.k, cv2.RANSAC, 0.999, cfg.ransac_px)
-        if e is None or e.shape != (3, 3):
+        if e is None or e.shape[0] < 3:
             return
+        e = e[:3]  # several solutions come stacked; the first is the best supported
         n, r, tv, mask = cv2.recoverPose(e, self.kf_pts, self.pts, self.k, mask=mask)
-        if n < cfg.min_inliers or self._parallax(r, self.kf_pts, self.pts) < cfg.init_parallax_px:
+        if n < cfg.min_inliers or self._parallax(r, self.kf_pts, self.pts) < cfg.init_parallax_px * self.px:
             return  # mostly rotation so far: wait for more baseline
         p1 = np.hstack([r, tv.reshape(3, 1)])
         inl = mask.ravel() > 0
         xyz, good, _ = self._triangulate(self.kfs[0], p1, self.kf_pts, self.pts)
         good &= inl
-        if good.sum() < cfg.min_inliers:
+        if good.sum() < 2 * cfg.min_inliers:
             return  # mostly rotation so far: wait for more baseline
         self.kf_obs = [(self.tid[inl].copy(), self.kf_pts[inl].copy())]
         self.kf_row = [0]
@@ -335,7 +359,7 @@ class _Tracker:
         cfg = self.cfg
         has = ~np.isnan(self.xyz[:, 0])
         if has.sum() < cfg.min_inliers:
-            self.finish("few_points")
+            self.finish("cut" if self.ncc < 2 * cfg.cut_ncc else "few_points")
             self._start(t, img)
             return
         prev_pose = self.seg_poses[-1]
@@ -354,7 +378,7 @@ class _Tracker:
         )
         n_inl = 0 if inl is None else len(inl)
         if not ok or n_inl < cfg.min_inliers:
-            self.finish("few_inliers")
+            self.finish("cut" if self.ncc < 2 * cfg.cut_ncc else "few_inliers")
             self._start(t, img)
             return
         inl = inl.ravel()
@@ -374,7 +398,8 @@ class _Tracker:
         self._keep(keep)
         n3d = int((~np.isnan(self.xyz[:, 0])).sum())
         r_rel = pose[:, :3] @ self.kfs[-1][:, :3].T
-        if self._parallax(r_rel, self.last_kf_pts, self.pts) > cfg.kf_parallax_px or n3d < cfg.kf_min_points:
+        parallax = self._parallax(r_rel, self.last_kf_pts, self.pts)
+        if parallax > cfg.kf_parallax_px * self.px or n3d < cfg.kf_min_points:
             self._keyframe(img, pose)
 
     def _keyframe(self, img: np.ndarray, pose: np.ndarray) -> None:
