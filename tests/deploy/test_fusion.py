@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from citywalker.deploy.fusion import FusedEstimator, GpsEstimator, Sensors, build_estimator
+from citywalker.deploy.fusion import FusedEstimator, GpsEstimator, OdometryEstimator, Sensors, build_estimator
 from citywalker.geometry import GeoReference, wrap_angle
 
 GEO = GeoReference(40.7306, -73.9866)
@@ -110,3 +110,15 @@ def test_gps_estimator_heading_from_track_and_fix_time():
     p = est.update(Sensors(1.5, Fix(1.0, *at(1.0, 1.0), None), None, None))
     assert p.heading == pytest.approx(math.pi / 4)  # north-east
     assert p.t == 1.0  # dated at the fix, so the watchdog sees its age
+
+
+def test_a_known_start_anchors_the_filter():
+    at = lambda e, n: GEO.to_latlon(np.array([e, n]))  # noqa: E731
+    est = FusedEstimator(GEO, start=(10.0, 20.0), start_sigma=0.5)
+    p = est.update(Sensors(0.0, Fix(0.0, *at(16.0, 20.0), 4.8), (0.0, 0.0, 0.0), 0.0))  # a fix 6 m off
+    # σ_fix = 4.8 / 1.515 = 3.17 m vs 0.5 m: the fix moves the estimate by 6 · 0.25 / (0.25 + 10.04) = 0.15 m
+    assert p.east == pytest.approx(10.0 + 6.0 * 0.25 / (0.25 + (4.8 / 1.515) ** 2), abs=1e-6)
+    odo = OdometryEstimator(GEO, start=(10.0, 20.0))
+    assert odo.update(Sensors(0.0, None, (0.0, 0.0, 0.0), math.pi / 2)).xy.tolist() == [10.0, 20.0]
+    p = odo.update(Sensors(1.0, None, (0.0, 2.0, 0.0), math.pi / 2))  # 2 m "forward" = east
+    assert p.xy == pytest.approx([12.0, 20.0]) and p.heading == pytest.approx(math.pi / 2)

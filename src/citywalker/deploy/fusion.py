@@ -125,10 +125,13 @@ class GpsEstimator:
 
 
 class OdometryEstimator:
-    """Dead reckoning: odometry placed in the world once, at the first GPS fix (and compass, when present)."""
+    """Dead reckoning: odometry placed in the world once — at `start` (metres east, north, when the robot is
+    known to stand there, e.g. at the route's first waypoint) or else at the first GPS fix — and turned by the
+    compass, when present."""
 
-    def __init__(self, geo: GeoReference):
+    def __init__(self, geo: GeoReference, start: tuple[float, float] | None = None):
         self.geo = geo
+        self.start = None if start is None else np.asarray(start, dtype=np.float64)
         self.origin: np.ndarray | None = None  # world xy of the odometry pose at initialisation
         self.odo0: np.ndarray | None = None
         self.b = 0.0
@@ -138,9 +141,12 @@ class OdometryEstimator:
             raise ValueError("OdometryEstimator: the robot gives no odometry; use the 'gps' estimator")
         ox, oy, oh = sensors.odometry
         if self.origin is None:
-            if sensors.gps is None:
+            if self.start is not None:
+                self.origin = self.start
+            elif sensors.gps is None:
                 return None
-            self.origin = self.geo.to_local(sensors.gps.lat, sensors.gps.lon)
+            else:
+                self.origin = self.geo.to_local(sensors.gps.lat, sensors.gps.lon)
             self.odo0 = np.array([ox, oy])
             self.b = wrap_angle(sensors.compass - oh) if sensors.compass is not None else 0.0
         d = _rotate(np.array([ox, oy]) - self.odo0, self.b)
@@ -181,11 +187,23 @@ class FusionConfig:
 
 
 class FusedEstimator:
-    """Extended Kalman filter over s = (east, north, b): odometry predicts, GPS and compass correct."""
+    """Extended Kalman filter over s = (east, north, b): odometry predicts, GPS and compass correct.
 
-    def __init__(self, geo: GeoReference, config: FusionConfig | None = None):
+    Starts at the first GPS fix, or at `start` (metres east, north) with σ `start_sigma` when the robot is known
+    to stand there (e.g. placed at the route's first waypoint); fixes then refine it like any other.
+    """
+
+    def __init__(
+        self,
+        geo: GeoReference,
+        config: FusionConfig | None = None,
+        start: tuple[float, float] | None = None,
+        start_sigma: float = 0.5,
+    ):
         self.geo = geo
         self.config = config or FusionConfig()
+        self.start = None if start is None else np.asarray(start, dtype=np.float64)
+        self.start_sigma = start_sigma
         self.fixes = _NewFixes()
         self.s: np.ndarray | None = None
         self.P = np.zeros((3, 3))
@@ -201,16 +219,21 @@ class FusedEstimator:
         odo = np.asarray(sensors.odometry, dtype=np.float64)
         fix = self.fixes.take(sensors.gps)
         if self.s is None:
-            if fix is None:
+            if fix is None and self.start is None:
                 return None
-            sigma = fix_sigma(fix, c.accuracy_to_sigma, c.default_gps_sigma, c.gps_floor)
             if sensors.compass is not None:
                 b, pb = wrap_angle(sensors.compass - odo[2]), c.compass_sigma**2
             else:
                 b, pb = 0.0, math.pi**2
-            self.s = np.array([*self.geo.to_local(fix.lat, fix.lon), b])
+            if self.start is not None:
+                self.s, sigma = np.array([*self.start, b]), self.start_sigma
+            else:
+                sigma = fix_sigma(fix, c.accuracy_to_sigma, c.default_gps_sigma, c.gps_floor)
+                self.s, fix = np.array([*self.geo.to_local(fix.lat, fix.lon), b]), None
             self.P = np.diag([sigma**2, sigma**2, pb])
             self.last_odo, self.last_t = odo, sensors.t
+            if fix is not None:
+                self._gps(fix)
             return self.pose(sensors.t, odo[2])
         self._predict(odo, sensors.t)
         if fix is not None:
@@ -275,7 +298,7 @@ ESTIMATORS = {"gps": GpsEstimator, "odometry": OdometryEstimator, "fused": Fused
 
 
 def build_estimator(name: str, geo: GeoReference, **kwargs) -> Estimator:
-    """`gps` | `odometry` | `fused` → an estimator around `geo`."""
+    """`gps` | `odometry` | `fused` → an estimator around `geo` (kwargs: see each class; `start` for the last two)."""
     if name not in ESTIMATORS:
         raise KeyError(f"unknown position source {name!r}; known: {sorted(ESTIMATORS)}")
     return ESTIMATORS[name](geo, **kwargs)

@@ -65,11 +65,11 @@ class SimRobot:
         self.info: dict = {}
 
     @classmethod
-    def create(cls, **sim_config: Any) -> SimRobot:
-        """Build the simulator (needs the renderer's packages) with `SimConfig(**sim_config)`."""
+    def create(cls, config: Any = None, **fields: Any) -> SimRobot:
+        """Build the simulator with a `SimConfig` (or `SimConfig(**fields)`); renders with moderngl."""
         from citywalker.sim import Env, SimConfig
 
-        return cls(Env(SimConfig(**sim_config)))
+        return cls(Env(config if config is not None else SimConfig(**fields)))
 
     def reset(self, **kwargs: Any) -> Reading:
         """`Env.reset(seed=…, scenario=… | route=…)` → the first reading."""

@@ -14,7 +14,7 @@ import numpy as np
 
 from citywalker.deploy.controller import Command, Controller
 from citywalker.deploy.fusion import Estimator, Pose
-from citywalker.deploy.navigator import NavigatorInputError, Plan, Planner
+from citywalker.deploy.navigator import NavigatorInputError, Plan, Planner, StaleInputError
 from citywalker.deploy.robot import Robot
 from citywalker.deploy.route import RouteTracker
 from citywalker.geometry import to_agent_frame
@@ -24,7 +24,7 @@ from citywalker.geometry import to_agent_frame
 class Step:
     """What one control step did: the pose, the plan in use (new or carried over), the command and the
     sub-goal index after the step. `status` is the command's status, `no_position` before a first fix, or
-    `bad_input: …` when the planner refused its input."""
+    `stale_position: …` / `bad_input: …` (with the reason) when the planner refused its input."""
 
     t: float
     pose: Pose | None
@@ -68,14 +68,16 @@ class Runtime:
             try:
                 self.plan = self.planner.plan(reading.frame_t, reading.frame, pose, self.tracker.goal)
                 new_plan, self._replan = True, False
+            except StaleInputError as e:
+                status, stop = f"stale_position: {e}", "stale_position"
             except NavigatorInputError as e:
-                status = f"bad_input: {e}"
+                status, stop = f"bad_input: {e}", "bad_input"
         before = self.tracker.index
         self.tracker.update(pose.xy, self.plan.arrival_prob if new_plan else None)
         if self.tracker.index != before:
             self._replan = True  # the plan aimed at the old sub-goal (still close by): re-plan next step
         if status is not None:
-            command = Command(0.0, 0.0, "bad_input")
+            command = Command(0.0, 0.0, stop)
         else:
             waypoints = None if self.plan is None else carried_waypoints(self.plan, pose)
             command = self.controller.command(

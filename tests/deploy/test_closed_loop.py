@@ -1,0 +1,61 @@
+"""One closed-loop run as CI does it: a tiny policy and the straight baseline, 2 short episodes each."""
+
+import json
+
+import numpy as np
+import pytest
+
+from citywalker.cli import main
+from citywalker.deploy.closed_loop import EpisodeResult, markdown_table, summarise
+
+
+@pytest.mark.slow
+def test_closed_loop_command_runs_reports_and_resumes(tiny_ckpt, tmp_path, capsys):
+    pytest.importorskip("moderngl")
+    out = tmp_path / "cl"
+    argv = ["closed-loop", "--checkpoint", str(tiny_ckpt), "--episodes", "2", "--gps-noise", "1.0"]
+    argv += ["--max-time", "6", "--pedestrians", "10", "--plot-episodes", "1", "--out", str(out)]
+    assert main(argv) == 0
+    summary = json.loads((out / "closed_loop.json").read_text())
+    rows = {(r["planner"], r["group"]): r for r in summary["summary"]}
+    assert set(rows) == {(p, g) for p in ("policy", "straight") for g in ("forward", "left", "all")}
+    assert rows[("policy", "all")]["episodes"] == 2
+    eps = [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines()]
+    assert len(eps) == 4 and {e["scenario"] for e in eps} == {"forward", "left"}
+    for e in eps:
+        traj = np.array(e["trajectory"])
+        assert traj[-1, 0] == pytest.approx(e["time"]) and e["time"] <= 6.0 + 1e-6
+        # the simulator's path length is the integral of the commanded speed: ≥ the straight-line displacement
+        assert e["path_length"] >= np.hypot(*(traj[-1, 1:] - traj[0, 1:])) - 1e-6
+        assert 50.0 <= e["route_length"] <= 110.0
+    straight = [e for e in eps if e["planner"] == "straight"]
+    assert all(e["path_length"] > 2.0 for e in straight)  # the baseline walks towards its sub-goal
+    assert (out / "closed_loop.png").stat().st_size > 10_000
+    assert "| planner | GPS σ (m) |" in (out / "closed_loop.md").read_text()
+    capsys.readouterr()
+    assert main(argv) == 0  # everything done: the re-run only re-reads and re-reports
+    assert len((out / "episodes.jsonl").read_text().splitlines()) == 4
+    assert "closed-loop: success" in capsys.readouterr().out
+
+
+def _ep(planner, scenario, outcome, t, path, route=80.0, collisions=0, red=0):
+    return EpisodeResult(planner, 2.5, scenario, 0, outcome, collisions, red, t, path, route, 1.0, 10, 1.0, 0)
+
+
+def test_summary_hand_worked():
+    rs = [
+        _ep("policy", "forward", "success", 100.0, 88.0),
+        _ep("policy", "forward", "collision", 30.0, 20.0, collisions=1),
+        _ep("policy", "left", "success", 120.0, 96.0, red=2),
+        _ep("straight", "left", "timeout", 230.0, 150.0),
+    ]
+    rows = {(r["planner"], r["group"]): r for r in summarise(rs)}
+    a = rows[("policy", "all")]
+    assert a["episodes"] == 3 and a["success_rate"] == pytest.approx(2 / 3)
+    assert a["collision_rate"] == pytest.approx(1 / 3) and a["red_light_crossings"] == pytest.approx(2 / 3)
+    assert a["time_to_goal"] == pytest.approx(110.0)  # successes only
+    assert a["path_length_ratio"] == pytest.approx((88 / 80 + 96 / 80) / 2)
+    assert rows[("policy", "forward")]["success_rate"] == 0.5
+    assert rows[("straight", "all")]["time_to_goal"] is None
+    md = markdown_table(summarise(rs))
+    assert "| policy | 2.5 | all | 3 | 67 % | 33 % | 0.67 | 110.0 | 1.15 |" in md

@@ -1,0 +1,93 @@
+"""The control loop on a kinematic robot (a unicycle, no renderer): route following, watchdog, bad input."""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from citywalker.deploy import (
+    Controller,
+    ControllerConfig,
+    Reading,
+    RouteTracker,
+    Sensors,
+    StraightPlanner,
+    build_estimator,
+)
+from citywalker.deploy.runtime import Runtime
+from citywalker.geometry import GeoReference
+
+GEO = GeoReference(40.7306, -73.9866)
+
+
+@dataclass
+class Fix:
+    t: float
+    lat: float
+    lon: float
+    accuracy: float | None
+
+
+class UnicycleRobot:
+    """A robot in ~25 lines: the whole `Robot` interface (read, command, stop) over a unicycle model."""
+
+    def __init__(self, dt=0.2, gps_until=math.inf, frame_shape=(32, 32, 3)):
+        self.x = self.y = self.h = self.t = 0.0  # east, north, heading clockwise from north
+        self.dt, self.gps_until, self.frame_shape = dt, gps_until, frame_shape
+        self.commands = []
+
+    def read(self) -> Reading:
+        fix = None
+        if self.t <= self.gps_until:
+            lat, lon = GEO.to_latlon(np.array([self.x, self.y]))
+            fix = Fix(math.floor(self.t + 1e-9), lat, lon, 1.0)  # a fix each second, dated at the second
+        frame = np.zeros(self.frame_shape, np.uint8)
+        return Reading(self.t, frame, self.t, Sensors(self.t, fix, None, self.h))
+
+    def command(self, v, omega):
+        self.commands.append((v, omega))
+        self.h -= omega * self.dt  # ω > 0 turns left = heading (clockwise) decreases
+        self.x += v * self.dt * math.sin(self.h)
+        self.y += v * self.dt * math.cos(self.h)
+        self.t += self.dt
+
+    def stop(self):
+        self.commands.append((0.0, 0.0))
+
+
+def make(robot, waypoints, **tracker_kw):
+    tracker = RouteTracker(np.array(waypoints, dtype=float), **tracker_kw)
+    est = build_estimator("gps", GEO)
+    ctl = Controller(ControllerConfig(max_v=1.0, max_omega=1.0))
+    return Runtime(robot, StraightPlanner(1.0), est, tracker, ctl), tracker
+
+
+def test_follows_a_route_with_a_turn_behind_and_stops_at_the_goal():
+    robot = UnicycleRobot()
+    # east 10 m, then back west and north: the second sub-goal lies behind the robot
+    rt, tracker = make(robot, [[10.0, 0.0], [3.0, 6.0]], reach_radius=1.0, arrival_radius=2.0)
+    statuses = []
+    for _ in range(400):
+        s = rt.step()
+        statuses.append(s.status)
+        if tracker.done:
+            break
+    assert tracker.done and s.status == "arrived" and robot.commands[-1] == (0.0, 0.0)
+    assert math.hypot(robot.x - 3.0, robot.y - 6.0) < 1.5
+    assert robot.t < 40  # ~18 m of route at ≤ 1 m/s, with turns on the spot
+
+
+def test_watchdog_stops_when_gps_goes_silent():
+    robot = UnicycleRobot(gps_until=3.0)
+    rt, _ = make(robot, [[0.0, 50.0]])
+    out = [rt.step() for _ in range(40)]
+    moving = [s for s in out if s.command.v > 0]
+    assert moving and all(s.t <= 3.0 + 3.0 + 1e-9 for s in moving)  # stale after the 3 s position timeout
+    assert out[-1].command.is_stop and out[-1].command.status == "stale_position"
+
+
+def test_bad_frames_stop_the_robot_without_crashing():
+    robot = UnicycleRobot(frame_shape=(32, 32))  # a grey-scale camera: the planner refuses it
+    rt, _ = make(robot, [[0.0, 50.0]])
+    s = rt.step()
+    assert s.command.is_stop and s.status.startswith("bad_input") and "shape" in s.status
