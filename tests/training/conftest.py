@@ -1,8 +1,12 @@
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from citywalker.training import load_train_config
+
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
 
 @pytest.fixture()
@@ -11,7 +15,7 @@ def tiny_cfg(tmp_path):
 
     def make(name: str = "run", *more: str):
         return load_train_config(
-            "configs/tiny.yaml",
+            str(CONFIGS / "tiny.yaml"),
             [
                 f"output_dir={tmp_path / name}",
                 "model.width=32",
@@ -25,3 +29,14 @@ def tiny_cfg(tmp_path):
         )
 
     return make
+
+
+@pytest.fixture(autouse=True)
+def one_torch_thread():
+    """Tiny models run fastest on one thread, and much faster than on two when other jobs share the cores."""
+    import torch
+
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)

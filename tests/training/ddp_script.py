@@ -6,12 +6,15 @@ usage: python ddp_script.py OUTPUT_DIR DEVICES BATCH_SIZE
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 from citywalker.training import load_train_config, train
 
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+
 out, devices, batch = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
 cfg = load_train_config(
-    "configs/tiny.yaml",
+    str(CONFIGS / "tiny.yaml"),
     [
         f"output_dir={out}",
         "model.width=32",

@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 import citywalker
 from citywalker.cli import main
 from citywalker.config import ConfigError
+
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
 SMALL = [
     "model.width=32",
@@ -21,7 +25,7 @@ SMALL = [
 
 def test_train_then_finetune(tmp_path, capsys):
     out = tmp_path / "run"
-    assert main(["train", "configs/tiny.yaml", *SMALL, "--output-dir", str(out), "--no-progress"]) == 0
+    assert main(["train", str(CONFIGS / "tiny.yaml"), *SMALL, "--output-dir", str(out), "--no-progress"]) == 0
     assert f"→ {out / 'last.ckpt'}" in capsys.readouterr().out
     ft_yaml = tmp_path / "ft.yaml"
     ft_yaml.write_text(

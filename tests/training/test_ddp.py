@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import runpy
 import subprocess
 import sys
 from pathlib import Path
@@ -30,9 +31,11 @@ def _run(out: Path, devices: int, batch: int) -> None:
 
 
 @pytest.mark.slow
-def test_ddp_gloo_matches_single_process(tmp_path):
+def test_ddp_gloo_matches_single_process(tmp_path, monkeypatch):
+    monkeypatch.setattr(sys, "argv", list(sys.argv))
     _run(tmp_path / "ddp", 2, 16)
-    _run(tmp_path / "single", 1, 32)
+    sys.argv = [str(SCRIPT), str(tmp_path / "single"), "1", "32"]  # the same script, in this process
+    runpy.run_path(str(SCRIPT), run_name="__main__")
     a = torch.load(tmp_path / "ddp" / "last.ckpt", weights_only=True)
     b = torch.load(tmp_path / "single" / "last.ckpt", weights_only=True)
     assert a["global_step"] == b["global_step"] == 8

@@ -61,10 +61,9 @@ def test_resume_equals_uninterrupted_run(tiny_cfg):
     assert a.keys() == b.keys()
     for k in a:
         torch.testing.assert_close(a[k], b[k], rtol=0, atol=0, msg=k)
-    # and a run from scratch with another seed differs (dropout and data order matter)
-    other = train(tiny_cfg("other", "trainer.max_epochs=1", "trainer.seed=1"), progress=False)
-    c = torch.load(other.last_checkpoint, weights_only=True)["state_dict"]
-    assert not torch.equal(a["model.wp_predictor.weight"], c["model.wp_predictor.weight"])
+    # training moved the weights after the resumed epoch (the comparison is not of two untouched copies)
+    mid = torch.load(full.output_dir / "epoch=00.ckpt", weights_only=True)["state_dict"]
+    assert not torch.equal(a["model.wp_predictor.weight"], mid["model.wp_predictor.weight"])
 
 
 def test_finetune_starts_from_checkpoint(tiny_cfg):
@@ -113,6 +112,8 @@ def test_shipped_configs_load_and_refuse_typos(tmp_path):
     bad.write_text("optim: {lr: 1.0e-3, wieght_decay: 0.1}\n")
     with pytest.raises(ConfigError, match=r"bad.yaml.*wieght_decay"):
         load_train_config(bad)
+    with pytest.raises(ConfigError, match="future_frames"):
+        load_train_config(None, ["data.datasets=[x]", "data.inputs=frames"])
     with pytest.raises(ConfigError, match="precision"):
         load_train_config(None, ["trainer.precision=fp8", "data.datasets=[x]"])
 

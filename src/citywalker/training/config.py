@@ -86,6 +86,8 @@ class TrainConfig:
             raise ValueError("give either data.datasets or synthetic, not both")
         if self.synthetic is None and not self.data.datasets:
             raise ValueError("data.datasets is empty: name the dataset folders to train on (or use synthetic)")
+        if self.data.inputs == "frames" and self.loss.feature and not self.data.future_frames:
+            raise ValueError("data.inputs 'frames' with the feature loss needs data.future_frames: true")
 
 
 def load_train_config(path: str | Path | None, overrides: list[str] | None = None) -> TrainConfig:

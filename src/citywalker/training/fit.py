@@ -8,6 +8,7 @@ same config, the result equals an uninterrupted run's.
 
 from __future__ import annotations
 
+import dataclasses
 import datetime
 import os
 from dataclasses import dataclass
@@ -20,7 +21,7 @@ from citywalker.atomic import atomic_write_json
 from citywalker.config import git_revision, save_config, to_dict
 from citywalker.models.checkpoint import CheckpointError, read_checkpoint
 from citywalker.training.config import TrainConfig
-from citywalker.training.data import build_datamodule
+from citywalker.training.data import build_datamodule, data_for_encoder
 from citywalker.training.module import CityWalkerLightning
 from citywalker.training.sampling import SeededData
 
@@ -121,6 +122,9 @@ def train(
     """Train (or fine-tune with `init_from`, or continue with `resume`) and return where the results are."""
     out = Path(cfg.output_dir)
     L.seed_everything(cfg.trainer.seed, workers=True, verbose=False)
+    encoder = encoder if encoder is not None else cfg.encoder.build()
+    if cfg.synthetic is None:  # record the cache actually read: data.features = the encoder's key
+        cfg = dataclasses.replace(cfg, data=data_for_encoder(cfg.data, cfg.encoder.name, encoder.key))
     frames = cfg.synthetic is None and cfg.data.inputs == "frames"  # the reference's way: encoder in the loop
     module = build_module(cfg, encoder, with_encoder=frames)
     if init_from is not None:
