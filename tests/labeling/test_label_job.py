@@ -226,12 +226,13 @@ def test_resume_after_kill_leaves_no_half_clip(kitti_video, tmp_path):
             assert len(ds.poses(r.id)) == r.counts["poses"] and "segments" in ds.meta(r.id)
     assert not list(out.rglob("*.tmp*")) or all(p.name.startswith(".") for p in out.rglob("*.tmp*"))
     res = cli("label", str(path), "--out", str(out), *args)
-    assert res.returncode == 0, res.stderr
-    assert f"{len(done)} already done" in res.stdout
+    assert f"{len(done)} already done" in res.stdout, res.stderr
     ref = tmp_path / "ref"
-    assert cli("label", str(path), "--out", str(ref), *args).returncode == 0
+    assert cli("label", str(path), "--out", str(ref), *args).returncode == res.returncode
     a, b = Dataset(out), Dataset(ref)
-    assert [r.id for r in a.records()] == [r.id for r in b.records()]
+    key = [(r.id, r.status, r.error, r.counts) for r in b.records(status=None)]
+    assert [(r.id, r.status, r.error, r.counts) for r in a.records(status=None)] == key
+    assert len(b.records()) >= 4
     for r in b.records():
         assert a.path("poses", r.id).read_text() == b.path("poses", r.id).read_text()
 

@@ -44,6 +44,7 @@ class LabelSettings:
     intrinsics: Intrinsics | None
     kind: str = "web"
     decoder_threads: int = 1
+    opencv_threads: int = 1  # one worker per core: no nested thread pools
 
 
 def _backend(s: LabelSettings):
@@ -55,6 +56,9 @@ def _backend(s: LabelSettings):
 
 def label_clip(task: ClipTask, s: LabelSettings) -> ClipOutcome:
     """Label one planned clip; any failure becomes a failed record with a one-line reason."""
+    import cv2
+
+    cv2.setNumThreads(s.opencv_threads)
     t0 = time.perf_counter()
     info = task.info
     base = dict(id=task.id, source=str(task.source), t_start=task.t_start, t_end=task.t_end, kind=s.kind)

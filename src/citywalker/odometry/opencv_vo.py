@@ -5,12 +5,13 @@ first two views with enough parallax fix the scale once (their baseline = 1 unit
 PnP against triangulated map points, and new points are triangulated from located keyframes, so the scale carries
 through the whole segment.
 
-Per frame: GFTT corners tracked by pyramidal Lucas–Kanade (forward–backward checked) → PnP + RANSAC against the
-tracks that have 3-D points → Levenberg–Marquardt refinement on the inliers. A new keyframe is made when the median
-image motion since the last one exceeds `kf_parallax_px` or few 3-D points remain: pending tracks are
-triangulated (cheirality, reprojection and ray-angle checks) and new corners are detected in empty image areas.
-Frames before initialisation are located by PnP once the map exists. Tracking loss (few inliers, a cut, a black
-frame, no parallax for too long) ends the segment with that reason and the next frame starts a new one.
+Per frame: Shi–Tomasi corners tracked by pyramidal Lucas–Kanade and re-tracked from the last keyframe's image
+(so tracks drift from keyframe to keyframe, not frame by frame) → PnP + RANSAC against the tracks that have 3-D
+points → Levenberg–Marquardt refinement on the inliers. A new keyframe is made when the image motion not explained
+by rotation exceeds `kf_parallax_px`, or few 3-D points remain: pending tracks are triangulated (cheirality,
+reprojection and ray-angle checks) and new corners are detected in empty image areas. Frames seen before
+initialisation are located by PnP once the map exists. Tracking loss (few inliers, a cut, a black frame, no
+parallax for too long) ends the segment with that reason, and the next frame starts a new one.
 """
 
 from __future__ import annotations
@@ -33,12 +34,13 @@ class OpenCVVOConfig:
     640 px wide frame (scaled to the working width); tracking and reprojection thresholds are pixels as they are.
 
     Attributes:
-        max_features: corners kept per image (GFTT).
-        min_distance: pixels between corners.
-        quality: GFTT quality level (fraction of the strongest corner response).
+        max_features: corners kept per image.
+        min_distance: pixels (at 640 px width) between corners.
+        quality: Shi–Tomasi quality level (fraction of the strongest corner response).
         lk_window: Lucas–Kanade window (pixels).
         lk_levels: pyramid levels above the full image.
-        fb_max_px: forward–backward tracking error above which a track is dropped.
+        fb_max_px: forward–backward tracking error above which a track is dropped (0: no backward pass; the
+            re-tracking from the keyframe then is the consistency check).
         ransac_px: essential-matrix RANSAC threshold (initialisation).
         pnp_px: PnP RANSAC reprojection threshold.
         reproj_max_px: largest reprojection error of a new triangulated point.
@@ -52,25 +54,26 @@ class OpenCVVOConfig:
         cut_ncc: a frame whose 32×18 thumbnail correlates less than this with the previous frame's is a cut
             (a change of scene: KITTI at 2.5 Hz stays above 0.3); so is tracking lost below twice this.
         black_level: frames whose mean luma is below this are black.
-        flat_std: frames whose luma standard deviation is below this are blank.
+        flat_std: frames whose luma standard deviation (of a 64×36 thumbnail) is below this are blank.
         max_init_frames: frames to wait for parallax before restarting initialisation.
         min_segment_poses: segments shorter than this are dropped (too short to be a trajectory).
         pure_rotation_deg: a frame turning more than this with almost no parallax counts as pure rotation.
-        refine_to_keyframe: re-track each point from the image of the keyframe it was born in (less drift).
+        refine_to_keyframe: re-track each point from the last keyframe's image (less drift than chaining).
         refine_max_px: largest disagreement between chained and re-tracked positions before a track is dropped.
         ba_window: keyframes refined together by local bundle adjustment at each new keyframe (0: off, the
             default: on KITTI-07 it fits the images better but the ground truth worse, see docs/labeling.md);
             the oldest keyframe of the window stays fixed and the distance from it to the next keeps the scale.
         ba_iterations: Levenberg–Marquardt iterations per adjustment.
+        seed: OpenCV's random seed for RANSAC, set at the start of every clip (reproducible poses).
         max_width: frames wider than this are scaled down first.
     """
 
     max_features: int = 600
     min_distance: int = 6
     quality: float = 0.001
-    lk_window: int = 21
+    lk_window: int = 11
     lk_levels: int = 4
-    fb_max_px: float = 1.0
+    fb_max_px: float = 0.0
     ransac_px: float = 1.0
     pnp_px: float = 2.0
     reproj_max_px: float = 2.0
@@ -90,6 +93,7 @@ class OpenCVVOConfig:
     refine_max_px: float = 2.0
     ba_window: int = 0
     ba_iterations: int = 5
+    seed: int = 0
     max_width: int | None = 1280
 
 
@@ -107,6 +111,7 @@ class OpenCVVO(OdometryBackend):
         return asdict(self.config)
 
     def run(self, frames: Iterable[tuple[float, np.ndarray]], intrinsics: Intrinsics, clip: ClipSpan) -> OdometryResult:
+        cv2.setRNGSeed(self.config.seed)  # RANSAC draws: the same clip gives the same poses in any process
         tracker = _Tracker(self.config, intrinsics.matrix())
         for t, img in frames:
             tracker.step(t, img)
@@ -197,13 +202,14 @@ class _Tracker:
         self.n_frames += 1
         if img.ndim == 3:
             img = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
-        if img.mean() < self.cfg.black_level or img.std() < self.cfg.flat_std:
+        small = cv2.resize(img, (64, 36), interpolation=cv2.INTER_AREA).astype(np.float32)
+        if small.mean() < self.cfg.black_level or small.std() < self.cfg.flat_std:
             self.n_black += 1
             self.thumb = None
             if self.state != "empty":
                 self.finish("black_frame")
             return
-        thumb = cv2.resize(img, (32, 18), interpolation=cv2.INTER_AREA).astype(np.float32)
+        thumb = cv2.resize(small, (32, 18), interpolation=cv2.INTER_AREA)
         thumb = (thumb - thumb.mean()) / (thumb.std() + 1e-6)
         self.ncc = float((thumb * self.thumb).mean()) if self.thumb is not None else 1.0
         self.thumb = thumb
@@ -236,17 +242,12 @@ class _Tracker:
         self.buffer = [(t, self.tid.copy(), self.pts.copy())]
 
     def _detect(self, img: np.ndarray, kf_index: int) -> None:
-        self.kf_imgs[kf_index] = img
-        alive = set(np.unique(self.kf_of).tolist()) | {kf_index}
-        self.kf_imgs = {k: v for k, v in self.kf_imgs.items() if k in alive}
+        self.kf_imgs = {kf_index: img}
         want = self.cfg.max_features - len(self.pts)
-        if want < self.cfg.max_features // 10:
+        if want < self.cfg.max_features // 4:
             return
-        mask = np.full(img.shape[:2], 255, np.uint8)
         dist = max(2, int(round(self.cfg.min_distance * self.px)))
-        for x, y in self.pts.astype(int):
-            cv2.circle(mask, (int(x), int(y)), dist, 0, -1)
-        c = cv2.goodFeaturesToTrack(img, want, self.cfg.quality, dist, mask=mask, blockSize=5)
+        c = self._corners(img, want, dist)
         if c is None:
             return
         c = c.reshape(-1, 2).astype(np.float32)
@@ -260,17 +261,26 @@ class _Tracker:
         self.tid = np.concatenate([self.tid, np.arange(self.next_id, self.next_id + n)])
         self.next_id += n
 
+    def _corners(self, img: np.ndarray, want: int, dist: int) -> np.ndarray | None:
+        """Up to `want` strong corners (minimum eigenvalue, Shi–Tomasi) `dist` apart, away from current tracks."""
+        mask = np.full(img.shape[:2], 255, np.uint8)
+        for x, y in self.pts.astype(int):
+            cv2.circle(mask, (int(x), int(y)), dist, 0, -1)
+        c = cv2.goodFeaturesToTrack(img, want, self.cfg.quality, dist, mask=mask, blockSize=5)
+        return None if c is None else c.reshape(-1, 2)
+
     def _track(self, img: np.ndarray) -> None:
         """LK-track all points into `img`, dropping failed tracks; `prev_pts` keeps their previous positions."""
         if len(self.pts) == 0:
             return
         p0 = self.pts.reshape(-1, 1, 2)
         p1, st1, _ = cv2.calcOpticalFlowPyrLK(self.prev, img, p0, None, **self.lk)
-        p0b, st2, _ = cv2.calcOpticalFlowPyrLK(img, self.prev, p1, None, **self.lk)
         h, w = img.shape[:2]
+        ok = st1.ravel() == 1
+        if self.cfg.fb_max_px > 0:
+            p0b, st2, _ = cv2.calcOpticalFlowPyrLK(img, self.prev, p1, None, **self.lk)
+            ok &= (st2.ravel() == 1) & (np.linalg.norm(p0b.reshape(-1, 2) - self.pts, axis=1) < self.cfg.fb_max_px)
         p1 = p1.reshape(-1, 2)
-        fb = np.linalg.norm(p0b.reshape(-1, 2) - self.pts, axis=1)
-        ok = (st1.ravel() == 1) & (st2.ravel() == 1) & (fb < self.cfg.fb_max_px)
         ok &= (p1[:, 0] >= 0) & (p1[:, 0] < w - 1) & (p1[:, 1] >= 0) & (p1[:, 1] < h - 1)
         self.prev_pts = self.pts
         self._keep(ok)
@@ -279,23 +289,20 @@ class _Tracker:
             self._refine(img)
 
     def _refine(self, img: np.ndarray) -> None:
-        """Re-track each point from its birth keyframe's image (chain-tracked position as the start), so tracks
-        do not drift frame by frame; points whose two positions disagree are dropped."""
-        keep = np.ones(len(self.pts), bool)
+        """Re-track every point from the last keyframe's image (the chained position as the start), so tracks
+        drift only from keyframe to keyframe, not frame by frame; points whose two positions disagree are dropped.
+        """
+        ref = self.kf_imgs.get(len(self.kfs) - 1)
+        if ref is None or ref is self.prev:
+            return
         lk = dict(self.lk, flags=cv2.OPTFLOW_USE_INITIAL_FLOW, maxLevel=1)
-        for b in np.unique(self.kf_of):
-            ref = self.kf_imgs.get(int(b))
-            if ref is None:
-                continue
-            sel = np.nonzero(self.kf_of == b)[0]
-            p, st, _ = cv2.calcOpticalFlowPyrLK(
-                ref, img, self.kf_pts[sel].reshape(-1, 1, 2), self.pts[sel].reshape(-1, 1, 2).copy(), **lk
-            )
-            p = p.reshape(-1, 2)
-            good = (st.ravel() == 1) & (np.linalg.norm(p - self.pts[sel], axis=1) < self.cfg.refine_max_px)
-            self.pts[sel[good]] = p[good]
-            keep[sel[~good]] = False
-        self._keep(keep)
+        p, st, _ = cv2.calcOpticalFlowPyrLK(
+            ref, img, self.last_kf_pts.reshape(-1, 1, 2), self.pts.reshape(-1, 1, 2).copy(), **lk
+        )
+        p = p.reshape(-1, 2)
+        good = (st.ravel() == 1) & (np.linalg.norm(p - self.pts, axis=1) < self.cfg.refine_max_px)
+        self.pts[good] = p[good]
+        self._keep(good)
 
     # ------------------------------------------------------------------ initialisation
     def _try_init(self, t: float, img: np.ndarray) -> None:
@@ -405,13 +412,12 @@ class _Tracker:
     def _keyframe(self, img: np.ndarray, pose: np.ndarray) -> None:
         self.kfs.append(pose)
         self.n_keyframes += 1
-        pending = np.isnan(self.xyz[:, 0])
+        sel = np.nonzero(np.isnan(self.xyz[:, 0]))[0]
+        births = np.array(self.kfs)[self.kf_of[sel]]  # (n, 3, 4): each pending point's birth keyframe
+        xyz, good, bad = self._triangulate(births, pose, self.kf_pts[sel], self.pts[sel])
+        self.xyz[sel[good]] = xyz[good]
         drop = np.zeros(len(self.pts), bool)
-        for b in np.unique(self.kf_of[pending]):
-            sel = np.nonzero(pending & (self.kf_of == b))[0]
-            xyz, good, bad = self._triangulate(self.kfs[b], pose, self.kf_pts[sel], self.pts[sel])
-            self.xyz[sel[good]] = xyz[good]
-            drop[sel[bad]] = True
+        drop[sel[bad]] = True
         self._keep(~drop)
         self.kf_obs.append((self.tid.copy(), self.pts.copy()))
         self.kf_row.append(len(self.seg_t) - 1)
@@ -470,29 +476,38 @@ class _Tracker:
     def _triangulate(
         self, pa: np.ndarray, pb: np.ndarray, xa: np.ndarray, xb: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Points seen at xa in camera pa and xb in pb (world-to-camera 3×4) → (xyz, good, bad).
+        """Points seen at xa (N, 2) by cameras pa and at xb by pb → (xyz (N, 3), good, bad).
 
-        good: in front of both, reprojecting within `reproj_max_px`, rays at least `min_angle_deg` apart;
-        bad: fails the first two (the track is wrong); neither: too little parallax yet.
+        pa, pb: world-to-camera 3×4, one for all points or (N, 3, 4) one per point. Linear (DLT) triangulation
+        in normalised coordinates, batched. good: in front of both, reprojecting within `reproj_max_px`, rays at
+        least `min_angle_deg` apart; bad: fails the first two (the track is wrong); neither: too little
+        parallax yet.
         """
-        if len(xa) == 0:
+        n = len(xa)
+        if n == 0:
             z = np.zeros(0, bool)
             return np.zeros((0, 3)), z, z
-        x4 = cv2.triangulatePoints(self.k @ pa, self.k @ pb, xa.T.astype(np.float64), xb.T.astype(np.float64))
-        w = x4[3]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            xyz = (x4[:3] / w).T
-        finite = np.isfinite(xyz).all(axis=1) & (np.abs(w) > 1e-12)
-        xyz = np.where(finite[:, None], xyz, 0.0)
-        ok = finite.copy()
+        pa = np.broadcast_to(pa, (n, 3, 4))
+        pb = np.broadcast_to(pb, (n, 3, 4))
+        rows = []
         for p, x in ((pa, xa), (pb, xb)):
-            c = xyz @ p[:, :3].T + p[:, 3]
+            xn = (np.hstack([x, np.ones((n, 1))]) @ self.k_inv.T)[:, :2]
+            rows += [xn[:, :1] * p[:, 2] - p[:, 0], xn[:, 1:2] * p[:, 2] - p[:, 1]]
+        a = np.stack(rows, axis=1)  # (N, 4, 4)
+        h = np.linalg.svd(a)[2][:, -1]
+        w = h[:, 3]
+        finite = np.abs(w) > 1e-12
+        xyz = np.where(finite[:, None], h[:, :3] / np.where(finite, w, 1.0)[:, None], 0.0)
+        ok = finite.copy()
+        centres = []
+        for p, x in ((pa, xa), (pb, xb)):
+            c = np.einsum("nij,nj->ni", p[:, :, :3], xyz) + p[:, :, 3]
             ok &= c[:, 2] > 0
             with np.errstate(divide="ignore", invalid="ignore"):
                 uv = (c @ self.k.T)[:, :2] / c[:, 2:3]
             ok &= np.linalg.norm(uv - x, axis=1) < self.cfg.reproj_max_px
-        ca, cb = -pa[:, :3].T @ pa[:, 3], -pb[:, :3].T @ pb[:, 3]
-        ra, rb = xyz - ca, xyz - cb
+            centres.append(-np.einsum("nji,nj->ni", p[:, :, :3], p[:, :, 3]))
+        ra, rb = xyz - centres[0], xyz - centres[1]
         cosang = (ra * rb).sum(1) / (np.linalg.norm(ra, axis=1) * np.linalg.norm(rb, axis=1) + 1e-12)
         wide = cosang < np.cos(np.radians(self.cfg.min_angle_deg))
         return xyz, ok & wide, ~ok
