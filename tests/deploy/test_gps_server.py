@@ -217,10 +217,10 @@ def test_chromium_page_streams_a_fix_to_server_and_runtime(server):
 
 
 def test_loopback_load_loses_no_valid_fix(server, tmp_path):
-    """5 clients × 40 fixes/s for 3 s with 1 malformed message in 10 (bench/gps_load.py runs the full 10 s)."""
+    """5 clients × 40 fixes/s for 3 s plus a malformed message per 10 fixes (bench/gps_load.py: the full 10 s)."""
     r = run_load(f"https://127.0.0.1:{server.port}", "pair-me", clients=5, rate=40.0, seconds=3.0, bad_every=10)
     print(json.dumps(r.as_dict()))
-    assert r.lost == 0 and r.acked == r.sent_valid == 540 and r.refused == r.sent_bad == 60
-    assert server.store.accepted == 540
-    assert len((tmp_path / "g.csv").read_text().splitlines()) == 541
+    assert r.lost == 0 and r.acked == r.sent_valid == 600 and r.refused == r.sent_bad == 60
+    assert server.store.accepted == 600
+    assert len((tmp_path / "g.csv").read_text().splitlines()) == 601
     assert r.p99_ms < 250.0

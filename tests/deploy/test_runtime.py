@@ -91,3 +91,18 @@ def test_bad_frames_stop_the_robot_without_crashing():
     rt, _ = make(robot, [[0.0, 50.0]])
     s = rt.step()
     assert s.command.is_stop and s.status.startswith("bad_input") and "shape" in s.status
+
+
+def test_ros2_bridge_example_compiles_and_imports_where_rclpy_exists():
+    import importlib.util
+    import py_compile
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "examples" / "ros2_bridge.py"
+    py_compile.compile(str(path), doraise=True)  # always: the file stays valid Python
+    if importlib.util.find_spec("rclpy") is None:
+        return  # no ROS 2 here: importing it needs rclpy and the message packages
+    spec = importlib.util.spec_from_file_location("ros2_bridge", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert hasattr(mod.Ros2Robot, "read") and hasattr(mod.Ros2Robot, "command")

@@ -1,8 +1,9 @@
 """A bounded loopback load test of the GPS server: several WebSocket clients stream fixes at a fixed rate.
 
 Each client sends fixes with increasing timestamps and a sequence number, paced at `rate` fixes/s, without
-waiting for replies, and records the time from sending a fix to receiving its acknowledgement. Optionally every
-`bad_every`-th message is malformed, to check that refusals do not disturb the valid stream.
+waiting for replies, and records the time from sending a fix to receiving its acknowledgement. Optionally each
+`bad_every`-th fix is followed by an extra malformed message, to check that refusals do not disturb the valid
+stream.
 """
 
 from __future__ import annotations
@@ -60,21 +61,20 @@ async def _client(url: str, token: str, rate: float, seconds: float, idx: int, b
             delay = t0 + i / rate - time.perf_counter()
             if delay > 0:
                 await asyncio.sleep(delay)
-            if bad_every and i % bad_every == bad_every - 1:
-                await ws.send_str(json.dumps({"seq": -1, "lat": "north", "lon": 200}))
-                stats["bad"] += 1
-                continue
             ts = max(time.time() * 1000.0, last_ms + 1.0)
             last_ms = ts
             fix = {"seq": i, "timestamp": ts, "lat": 40.73 + 1e-5 * idx, "lon": -73.98 + 1e-7 * i, "accuracy": 4.0}
             sent[i] = time.perf_counter()
             await ws.send_str(json.dumps(fix))
+            if bad_every and i % bad_every == bad_every - 1:  # an extra malformed message
+                await ws.send_str(json.dumps({"seq": -1, "lat": "north", "lon": 200}))
+                stats["bad"] += 1
         deadline = time.perf_counter() + 10.0  # replies still due after the last send
         while (sent or stats["refused"] < stats["bad"]) and time.perf_counter() < deadline:
             await asyncio.sleep(0.002)
         reader.cancel()
         await ws.close()
-    return {"valid": n - stats["bad"], "lost": len(sent), "lat_ms": lat_ms, **stats}
+    return {"valid": n, "lost": len(sent), "lat_ms": lat_ms, **stats}
 
 
 async def _run(url: str, token: str, clients: int, rate: float, seconds: float, bad_every: int) -> LoadResult:
@@ -101,5 +101,6 @@ async def _run(url: str, token: str, clients: int, rate: float, seconds: float, 
 def run_load(
     base_url: str, token: str, clients: int = 5, rate: float = 40.0, seconds: float = 10.0, bad_every: int = 0
 ) -> LoadResult:
-    """Stream `clients` × `rate` fixes/s for `seconds` to the server at `base_url` (e.g. https://127.0.0.1:8443)."""
+    """Stream `clients` × `rate` valid fixes/s for `seconds` to the server at `base_url` (e.g.
+    https://127.0.0.1:8443), plus one malformed message per `bad_every` fixes (0: none)."""
     return asyncio.run(_run(base_url.rstrip("/"), token, clients, rate, seconds, bad_every))

@@ -1,0 +1,136 @@
+"""Steps per second of the whole closed loop — simulator (render, crowd, GPS) + pose fusion + policy + controller
+— with EfficientNet-Lite0 (224×224) and the cpu_small network (4 × 256; random weights: speed does not depend
+on them), batch 1, on this machine's CPU cores.
+
+Runs, on the same episode (seed 0, forward, 80 pedestrians), in the same process:
+- `sim_only`: the straight-line baseline drives: the loop's cost without the policy (the baseline);
+- `policy`: the Navigator re-plans every control step, encoding only the newest frame (rolling cache);
+- `policy_plan_2.5hz`: the Navigator re-plans every other control step (the model's context is 1 Hz, its
+  waypoints are carried over in between); the control loop still runs at 5 Hz;
+- `reencode`: the reference's way, re-encoding all 5 context frames every step (fewer steps: it is slow).
+Each run is repeated for each torch thread count in --threads. Goal: ≥ 10 steps/s for `policy`. Besides wall
+time, each run reports process CPU time per step (all threads, renderer included): on a machine shared with
+other jobs the wall time measures the neighbours, and `steps_per_cpu_s` (1 thread) is what a dedicated machine
+delivers.
+
+    python bench/closed_loop.py [--steps 60] [--threads 1 2]
+
+The last line of standard output is the JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+
+import numpy as np
+import torch
+
+from citywalker.deploy.closed_loop import ClosedLoopConfig, sim_config
+from citywalker.deploy.controller import Controller, ControllerConfig
+from citywalker.deploy.fusion import build_estimator
+from citywalker.deploy.navigator import Navigator, Plan, StraightPlanner
+from citywalker.deploy.robot import SimRobot
+from citywalker.deploy.route import Route, RouteTracker
+from citywalker.deploy.runtime import Runtime
+from citywalker.models import CityWalkerModel, EncoderConfig, ModelConfig, Policy, PolicyConfig
+
+CPU_SMALL = ModelConfig(width=256, depth=4, heads=4, ff_dim=1024)
+
+
+def make_policy() -> Policy:
+    enc_cfg = EncoderConfig(name="efficientnet-lite0")
+    encoder = enc_cfg.build()
+    torch.manual_seed(0)
+    model = CityWalkerModel(CPU_SMALL, encoder.dim)
+    cfg = PolicyConfig(model=CPU_SMALL, encoder=enc_cfg, encoder_dim=encoder.dim, encoder_key=encoder.key)
+    return Policy(model, encoder, cfg)
+
+
+class ReencodePlanner(Navigator):
+    """The reference's runtime: every step encodes all 5 context frames again."""
+
+    def reset(self) -> None:
+        super().reset()
+        self.frames: list[tuple[float, np.ndarray]] = []
+
+    @torch.no_grad()
+    def plan(self, t, frame, pose, goal) -> Plan:
+        self.frames = [(ti, f) for ti, f in self.frames if ti > t - self.span - 1.0] + [(t, frame)]
+        ft = np.array([ti for ti, _ in self.frames])
+        picked = [self.frames[int(np.argmin(np.abs(ft - ti)))][1] for ti in self.slot_times(t)]
+        x = torch.from_numpy(np.stack(picked)).permute(0, 3, 1, 2).float().div(255.0).unsqueeze(0)
+        feats = self.policy.encode(x)
+        self.positions.append((pose.t, pose.xy))
+        self._prune(self.positions, t)
+        coords = torch.as_tensor(self.coords(t, pose, np.asarray(goal)), dtype=torch.float32)[None]
+        wp, logit = self.policy.predict_features(feats, coords)
+        return Plan(t, pose, wp[0].double().numpy() * self.step_length, float(torch.sigmoid(logit[0, 0])))
+
+
+def run(robot: SimRobot, planner, steps: int, plan_hz: float | None) -> dict:
+    robot.reset(seed=0, scenario="forward")
+    route = Route.from_latlon(robot.route, robot.geo)
+    tracker = RouteTracker.for_route(route)
+    est = build_estimator("fused", robot.geo, start=tuple(route.local[0]))
+    planner.reset()
+    rt = Runtime(robot, planner, est, tracker, Controller(ControllerConfig()), plan_hz=plan_hz)
+    rt.step()  # warm-up (first encode allocates)
+    n, t0, c0 = 0, time.perf_counter(), time.process_time()
+    while n < steps and not robot.done and not tracker.done:
+        rt.step()
+        n += 1
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return {
+        "steps": n,
+        "steps_per_s": round(n / wall, 2),
+        "ms_per_step": round(1000 * wall / n, 1),
+        "cpu_ms_per_step": round(1000 * cpu / n, 1),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--steps", type=int, default=60, help="control steps per run (reencode: a third)")
+    ap.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="torch thread counts to try")
+    args = ap.parse_args()
+    load_before = os.getloadavg()[0]
+    robot = SimRobot.create(sim_config(ClosedLoopConfig(), 2.5))
+    policy = make_policy()
+    results: dict[str, dict] = {}
+    for threads in args.threads:
+        torch.set_num_threads(threads)
+        results[f"sim_only/{threads}t"] = run(robot, StraightPlanner(1.0), args.steps, None)
+        results[f"policy/{threads}t"] = run(robot, Navigator(policy, 1.0), args.steps, None)
+        results[f"policy_plan_2.5hz/{threads}t"] = run(robot, Navigator(policy, 1.0), args.steps, 2.5)
+        results[f"reencode/{threads}t"] = run(robot, ReencodePlanner(policy, 1.0), max(5, args.steps // 3), None)
+        print(json.dumps({k: v for k, v in results.items() if k.endswith(f"/{threads}t")}), flush=True)
+    robot.env.close()
+    policy = {k: v for k, v in results.items() if k.startswith("policy/")}
+    best = max(v["steps_per_s"] for v in policy.values())
+    best_cpu = max(v["steps_per_cpu_s"] for v in policy.values())
+    reenc = max(v["steps_per_s"] for k, v in results.items() if k.startswith("reencode/"))
+    out = {
+        "bench": "closed_loop",
+        "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPU cores, no GPU",
+        "encoder": "efficientnet-lite0 224x224",
+        "model": "cpu_small 4x256",
+        "camera": "320x240, 5 Hz control",
+        "load_average_before": round(load_before, 2),
+        "load_average_after": round(os.getloadavg()[0], 2),
+        "results": results,
+        "policy_steps_per_s": best,
+        "policy_steps_per_cpu_s": best_cpu,
+        "speedup_vs_reencode": round(best / reenc, 2),
+        "goal_steps_per_s": 10.0,
+        "meets_goal": best >= 10.0,
+        "meets_goal_on_cpu_time": best_cpu >= 10.0,
+    }
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()
