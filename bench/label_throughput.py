@@ -4,6 +4,8 @@ The video is 640×360, 30 fps H.264, built here from the KITTI-07 dev frames (le
 backwards, each frame held for 3 video frames with a little sensor noise so no two are identical; never
 committed). The baseline decodes the same file with the same decoder and settings (one thread, the 5 Hz grid);
 the label run uses one worker process, so its real-time factor is per core. The goal is ≥ 10× real time per core.
+On a machine shared with other jobs wall time overstates the cost; the CPU-time factor (video seconds per CPU
+second of the clip's worker) is reported beside it.
 
     python bench/label_throughput.py [--seconds 60] [--kitti PATH]
 
@@ -73,12 +75,14 @@ def make_video(kitti: Path, path: Path, seconds: float) -> Intrinsics:
 def decode_only(path: Path, rate_hz: float) -> dict:
     """The ceiling: the same sampling and decoder (one thread, luma) as a label worker, no VO."""
     info = probe(path)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     n = sum(1 for _ in sample_frames(info, rate_hz, gray=True, threads=1))
-    dt = time.perf_counter() - t0
+    dt, cpu = time.perf_counter() - t0, time.process_time() - c0
     return {
         "grid_frames": n,
         "seconds": round(dt, 3),
+        "cpu_s": round(cpu, 3),
+        "realtime_factor_cpu": round(info.duration / cpu, 1),
         "source_frames_per_s": round(info.duration * info.fps / dt, 1),
         "grid_frames_per_s": round(n / dt, 1),
         "realtime_factor": round(info.duration / dt, 1),
@@ -103,7 +107,8 @@ def label(path: Path, out: Path, rate_hz: float) -> dict:
     return {
         "clips": len(recs),
         "wall_s_with_startup": round(dt, 3),
-        "vo_wall_s": round(sum(ds.meta(r.id)["timing"]["wall_s"] for r in recs), 3),
+        "clip_wall_s": round(sum(ds.meta(r.id)["timing"]["wall_s"] for r in recs), 3),
+        "clip_cpu_s": round(sum(ds.meta(r.id)["timing"]["cpu_s"] for r in recs), 3),
         "frames": frames,
         "poses": poses,
         "segments": segs,
@@ -131,8 +136,9 @@ def main() -> None:
         lab = label(video, tmp / "ds", args.rate)
         peak_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
         size_mb = video.stat().st_size / 2**20
-    vo_s = lab["vo_wall_s"]
+    vo_s = lab["clip_wall_s"]
     rt = lab["video_s"] / vo_s
+    rt_cpu = lab["video_s"] / lab["clip_cpu_s"]
     result = {
         "bench": "label_throughput",
         "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, no GPU",
@@ -144,10 +150,12 @@ def main() -> None:
         "label_pose_frames_per_s": round(lab["frames"] / vo_s, 1),
         "label_source_frames_per_s": round(lab["video_s"] * FPS / vo_s, 1),
         "realtime_factor_per_core": round(rt, 1),
+        "realtime_factor_per_cpu_second": round(rt_cpu, 1),
         "realtime_factor_per_core_with_startup": round(lab["video_s"] / lab["wall_s_with_startup"], 1),
         "fraction_of_decode_ceiling": round(rt / base["realtime_factor"], 3),
         "goal_realtime_factor_per_core": 10.0,
         "meets_goal": rt >= 10.0,
+        "meets_goal_in_cpu_time": rt_cpu >= 10.0,
         "peak_rss_mb_label_process": round(peak_mb, 1),
     }
     print(json.dumps(result))

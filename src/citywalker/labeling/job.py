@@ -191,7 +191,8 @@ def _ray_engine(tasks: list[ClipTask], s: LabelSettings, workers: int, address: 
         import ray
     except ModuleNotFoundError:
         raise RuntimeError("--engine ray needs Ray: pip install citywalker[ray]") from None
-    if not ray.is_initialized():
+    started = not ray.is_initialized()
+    if started:
         ray.init(address=address, num_cpus=None if address else workers, include_dashboard=False)
     remote = ray.remote(num_cpus=1)(label_clip)
     pending = []
@@ -206,6 +207,8 @@ def _ray_engine(tasks: list[ClipTask], s: LabelSettings, workers: int, address: 
     finally:
         for ref in pending:
             ray.cancel(ref, force=True)
+        if started:
+            ray.shutdown()
 
 
 def _worker_init(parent_pid: int) -> None:

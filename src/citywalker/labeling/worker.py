@@ -60,6 +60,7 @@ def label_clip(task: ClipTask, s: LabelSettings) -> ClipOutcome:
 
     cv2.setNumThreads(s.opencv_threads)
     t0 = time.perf_counter()
+    c0 = time.process_time()
     info = task.info
     base = dict(id=task.id, source=str(task.source), t_start=task.t_start, t_end=task.t_end, kind=s.kind)
     if info is None:
@@ -113,7 +114,7 @@ def label_clip(task: ClipTask, s: LabelSettings) -> ClipOutcome:
         "working_intrinsics": to_dict(k),
         "segments": seg_dicts,
         "quality": result.stats,
-        "timing": {"wall_s": round(time.perf_counter() - t0, 3)},
+        "timing": {"wall_s": round(time.perf_counter() - t0, 3), "cpu_s": round(time.process_time() - c0, 3)},
     }
     return ClipOutcome(record, traj, meta, n_frames, time.perf_counter() - t0)
 
