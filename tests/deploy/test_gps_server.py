@@ -3,6 +3,7 @@
 import asyncio
 import csv
 import json
+import math
 import ssl
 import time
 import urllib.error
@@ -11,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from citywalker.deploy.fusion import GpsEstimator, Sensors
 from citywalker.deploy.gps_load import run_load
 from citywalker.deploy.gps_server import (
     CSV_COLUMNS,
@@ -21,6 +23,7 @@ from citywalker.deploy.gps_server import (
     print_qr,
     validate_fix,
 )
+from citywalker.geometry import GeoReference
 
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_ARGS = [
@@ -197,7 +200,7 @@ def test_chromium_page_streams_a_fix_to_server_and_runtime(server):
             ctx = browser.new_context(
                 ignore_https_errors=True,
                 geolocation={"latitude": 40.7306, "longitude": -73.9866, "accuracy": 4.0},
-                permissions=["geolocation"],
+                permissions=["geolocation", "accelerometer", "gyroscope", "magnetometer"],
             )
             page = ctx.new_page()
             page.goto(server.url.replace(server.public_host, "127.0.0.1"))
@@ -205,15 +208,27 @@ def test_chromium_page_streams_a_fix_to_server_and_runtime(server):
             assert server.store.wait(1, timeout=20), "no fix reached the server"
             fix = server.store.latest()
             assert (fix.lat, fix.lon, fix.accuracy) == (40.7306, -73.9866, 4.0)
-            ctx.set_geolocation({"latitude": 40.7312, "longitude": -73.9861, "accuracy": 3.0})  # the phone moves
+            # the phone turns to face west (absolute alpha 90° counter-clockwise from north), then moves
+            page.evaluate(
+                "window.dispatchEvent(new DeviceOrientationEvent('deviceorientation',"
+                " {alpha: 90, beta: 0, gamma: 0, absolute: true}))"
+            )
+            page.wait_for_function("document.getElementById('cmp').textContent === '270°'", timeout=5000)
+            ctx.set_geolocation({"latitude": 40.7312, "longitude": -73.9861, "accuracy": 3.0})
             assert server.store.wait(2, timeout=20)
             page.wait_for_function("document.getElementById('cnt').textContent.endsWith('/ 2')", timeout=10000)
         finally:
             browser.close()
     runtime_view = GpsClient(f"https://127.0.0.1:{server.port}", "pair-me", cafile=server.state_dir / "cert.pem")
     fix = runtime_view.latest()
-    assert (fix.lat, fix.lon, fix.accuracy) == (40.7312, -73.9861, 3.0)
+    assert (fix.lat, fix.lon, fix.accuracy, fix.compass) == (40.7312, -73.9861, 3.0, 270.0)
     assert abs(fix.t - time.time()) < 60
+    # and the runtime's pose estimate from it: 0.0006° north, 0.0005° east of the reference point
+    geo = GeoReference(40.7306, -73.9866)
+    pose = GpsEstimator(geo).update(Sensors(fix.t, fix, None, math.radians(fix.compass)))
+    assert pose.north == pytest.approx(0.0006 * 111_034, abs=0.1)  # metres per degree of latitude at 40.73°
+    assert pose.east == pytest.approx(0.0005 * 84_453, abs=0.1)  # and of longitude
+    assert pose.heading == pytest.approx(1.5 * math.pi)
 
 
 def test_loopback_load_loses_no_valid_fix(server, tmp_path):
