@@ -48,21 +48,21 @@ def batch(n: int, dim: int, frames: bool, g: torch.Generator) -> dict[str, torch
     return b
 
 
-def steps_per_second(module, opt, make_batch, steps: int) -> tuple[float, float]:
-    """(steps per wall second, steps per process-CPU second) after one warm-up step."""
+def steps_per_second(module, opt, make_batch, steps: int, warm_up) -> tuple[float, float]:
+    """(steps per wall second, steps per process-CPU second) after `warm_up()`."""
     module.log = lambda *a, **k: None  # no trainer attached: skip Lightning logging
     module.train()
 
-    def one() -> None:
+    def one(b) -> None:
         opt.zero_grad(set_to_none=True)
-        loss = module.training_step(make_batch(), 0)
+        loss = module.training_step(b, 0)
         loss.backward()
         opt.step()
 
-    one()  # warm-up
+    warm_up(one)
     w, c = time.perf_counter(), time.process_time()
     for _ in range(steps):
-        one()
+        one(make_batch())
     return steps / (time.perf_counter() - w), steps / (time.process_time() - c)
 
 
@@ -75,8 +75,16 @@ def run(name: str) -> dict:
     opt = torch.optim.AdamW(module.model.parameters(), lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay)
     fb, fs, rb, rs = PLAN[name]
     g = torch.Generator().manual_seed(0)
-    feat, feat_cpu = (v * fb for v in steps_per_second(module, opt, lambda: batch(fb, encoder.dim, False, g), fs))
-    raw, raw_cpu = (v * rb for v in steps_per_second(module, opt, lambda: batch(rb, encoder.dim, True, g), rs))
+    feats = lambda: batch(fb, encoder.dim, False, g)  # noqa: E731
+    frames = lambda: batch(rb, encoder.dim, True, g)  # noqa: E731
+
+    def warm_frames(one) -> None:  # the same kernels as a frames step: one encoder pass + one network step
+        with torch.no_grad():
+            encoder(torch.rand(1, 3, 360, 640))
+        one(feats())
+
+    feat, feat_cpu = (v * fb for v in steps_per_second(module, opt, feats, fs, lambda one: one(feats())))
+    raw, raw_cpu = (v * rb for v in steps_per_second(module, opt, frames, rs, warm_frames))
     return {
         "encoder": encoder.key,
         "model": {"width": cfg.model.width, "depth": cfg.model.depth, "heads": cfg.model.heads},
