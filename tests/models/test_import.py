@@ -178,3 +178,26 @@ def test_strict_accounting_and_other_reference_models(official, tmp_path):
     plain["model"] = dict(vars(hp["model"]), type="urban_nav")
     with pytest.raises(OfficialCheckpointError, match="only the CityWalker model"):
         convert(state, {k: (v if isinstance(v, dict) else vars(v)) for k, v in plain.items()}, Path("x.ckpt"))
+
+
+def test_finetune_an_imported_policy(imported, tmp_path):
+    """Fine-tuning keeps the imported encoder (its weights travel in every checkpoint) and its key."""
+    from citywalker.models.encoders import build_encoder
+    from citywalker.training import train
+    from citywalker.training.config import finetune_config
+
+    out, _ = imported
+    start = citywalker.load_policy(out)
+    with pytest.raises(RuntimeError, match="live in a policy checkpoint"):  # by name: no weights, no features
+        build_encoder("dinov2-small", **start.config.encoder.options)(torch.rand(1, 3, 70, 126))
+    ft_yaml = tmp_path / "ft.yaml"
+    ft_yaml.write_text(
+        f"output_dir: {tmp_path / 'ft'}\nsynthetic: {{train: 32, val: 8, batch_size: 16}}\n"
+        "optim: {lr: 5.0e-5}\ntrainer: {max_epochs: 1, logger: none}\n"
+    )
+    result = train(finetune_config(ft_yaml, out), init_from=out, progress=False)
+    tuned = citywalker.load_policy(result.last_checkpoint)
+    assert tuned.encoder_key == start.encoder_key and tuned.config.source == "train"
+    frames = torch.rand(1, 3, 80, 140)
+    torch.testing.assert_close(tuned.encoder(frames), start.encoder(frames))
+    assert not torch.equal(tuned.model.wp_predictor.weight, start.model.wp_predictor.weight)

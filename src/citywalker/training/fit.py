@@ -122,11 +122,16 @@ def train(
     """Train (or fine-tune with `init_from`, or continue with `resume`) and return where the results are."""
     out = Path(cfg.output_dir)
     L.seed_everything(cfg.trainer.seed, workers=True, verbose=False)
+    if encoder is None and init_from is not None:  # fine-tuning: the checkpoint's encoder, with its weights
+        from citywalker.models.policy import load_policy
+
+        encoder = load_policy(init_from).encoder
     encoder = encoder if encoder is not None else cfg.encoder.build()
     if cfg.synthetic is None:  # record the cache actually read: data.features = the encoder's key
         cfg = dataclasses.replace(cfg, data=data_for_encoder(cfg.data, cfg.encoder.name, encoder.key))
     frames = cfg.synthetic is None and cfg.data.inputs == "frames"  # the reference's way: encoder in the loop
-    module = build_module(cfg, encoder, with_encoder=frames)
+    stored = str(cfg.encoder.options.get("weights", "")).startswith("checkpoint:")  # saved with the network
+    module = build_module(cfg, encoder, with_encoder=frames or stored)
     if init_from is not None:
         load_initial_weights(module, init_from)
     dm = datamodule or build_datamodule(

@@ -173,5 +173,18 @@ class CityWalkerLightning(L.LightningModule):
             git_revision=git_revision(),
         )
 
+    def _embeds_encoder(self) -> bool:
+        """Encoders whose weights only a checkpoint holds (e.g. imported DINOv2) travel in every checkpoint."""
+        return str(self.encoder_cfg.options.get("weights", "")).startswith("checkpoint:")
+
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         checkpoint[META_KEY] = policy_meta(self.policy_config())
+        if self._embeds_encoder():
+            if self.encoder is None:
+                raise RuntimeError(f"encoder {self.encoder_cfg.options['weights']} must be attached to be saved")
+            checkpoint["state_dict"].update({f"encoder.{k}": v for k, v in self.encoder.state_dict().items()})
+
+    def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        sd = checkpoint.get("state_dict", {})
+        for k in [k for k in sd if k.startswith("encoder.")]:  # the frozen encoder is not trained state
+            del sd[k]

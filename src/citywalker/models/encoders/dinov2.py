@@ -142,6 +142,7 @@ class DinoV2Encoder(FrameEncoder):
             elif source.startswith(CHECKPOINT_WEIGHTS):
                 self.model = _architecture(variant, seed)
                 self.weights_id = {"checkpoint": source[len(CHECKPOINT_WEIGHTS) :]}
+                self._weights_pending = True  # encode() refuses until load_state_dict brings the weights
             elif local.is_dir():
                 self.model = Dinov2Model.from_pretrained(str(local), local_files_only=True)
                 self.weights_id = {"path": str(local.resolve()), "fingerprint": _fingerprint(local)}
@@ -159,11 +160,23 @@ class DinoV2Encoder(FrameEncoder):
             emb = self.model.embeddings
             emb.interpolate_pos_encoding = types.MethodType(_hub_interpolate_pos_encoding, emb)
 
+    _weights_pending = False
+
+    def load_state_dict(self, state_dict, strict: bool = True, assign: bool = False):
+        result = super().load_state_dict(state_dict, strict=strict, assign=assign)
+        self._weights_pending = False
+        return result
+
     def preprocess(self, frames: torch.Tensor) -> torch.Tensor:
         x = pp.resize(pp.center_crop(frames, self.crop), self.resize)
         return pp.normalize(x, pp.IMAGENET_MEAN, pp.IMAGENET_STD)
 
     def encode(self, x: torch.Tensor) -> torch.Tensor:
+        if self._weights_pending:
+            raise RuntimeError(
+                f"{self.name}: weights {self.weights_id} live in a policy checkpoint; use the encoder of "
+                "citywalker.load_policy(CHECKPOINT) (building it by name gives an architecture without them)"
+            )
         return self.model(pixel_values=x).pooler_output
 
     def describe(self) -> dict[str, Any]:
