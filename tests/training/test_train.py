@@ -126,3 +126,18 @@ def test_synthetic_datamodule_order_is_seeded():
     torch.manual_seed(5)
     b = next(iter(dm.train_dataloader()))["coords"]
     torch.testing.assert_close(a, b)
+
+
+def test_wandb_logger_names_its_extra(tiny_cfg, monkeypatch):
+    import builtins
+
+    real_import = builtins.__import__
+
+    def no_wandb(name, *args, **kwargs):
+        if name == "wandb":
+            raise ImportError("No module named 'wandb'")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_wandb)
+    with pytest.raises(ImportError, match=r"citywalker\[wandb\]"):
+        train(tiny_cfg("wb", "trainer.logger=wandb"), progress=False)
