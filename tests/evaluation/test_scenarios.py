@@ -38,6 +38,7 @@ def test_turn_and_detour_by_hand():
         ((0.0, 5.0), (-20.0, 5.0), False, True),  # walks straight, target 76° to the left
         ((-1.0, -0.2), (1.0, -0.2), True, True),  # behind left vs behind right: 157° apart through the back
         ((0.0, 0.0), (5.0, 0.0), False, False),  # stands still: no direction, no scenario
+        ((0.5, 0.1), (-5.0, 5.0), False, False),  # 0.51 m: a shuffle, not an action (min_action_m = 1)
     ]
     wps = np.stack([_wp(c[0]) for c in cases])
     targets = np.array([c[1] for c in cases])
@@ -47,12 +48,14 @@ def test_turn_and_detour_by_hand():
     # thresholds are configurable
     turn, _ = geometric_flags(wps, targets, ScenarioConfig(turn_deg=10.0))
     assert turn[3]
+    turn, detour = geometric_flags(wps, targets, ScenarioConfig(min_action_m=0.1))
+    assert turn[-1] and detour[-1]
 
 
 def test_wrap_around_behind():
     # 170° right and 170° left are 20° apart through the back, not 340°
     a = np.deg2rad(170.0)
-    wps = np.stack([_wp((np.sin(a), np.cos(a)))])
+    wps = np.stack([_wp((5 * np.sin(a), 5 * np.cos(a)))])
     turn, detour = geometric_flags(wps, np.array([[np.sin(-a), np.cos(-a)]]))
     assert turn[0] and not detour[0]
 

@@ -35,6 +35,9 @@ def register(sub) -> None:
     )
     p.add_argument("--turn-deg", type=float, default=20.0, help="Turn threshold (degrees)")
     p.add_argument("--detour-deg", type=float, default=45.0, help="Detour threshold (degrees)")
+    p.add_argument(
+        "--min-action-m", type=float, default=1.0, help="Turn and Detour need the 5th waypoint this far (metres)"
+    )
     p.add_argument("--light-score", type=float, default=0.5, help="Crossing: traffic-light score above this")
     p.add_argument("--person-score", type=float, default=0.5, help="persons count above this score")
     p.add_argument("--proximity-area", type=float, default=0.25, help="Proximity: largest person box fraction")
@@ -71,6 +74,7 @@ def run(args) -> int:
         cfg = ScenarioConfig(
             turn_deg=args.turn_deg,
             detour_deg=args.detour_deg,
+            min_action_m=args.min_action_m,
             light_score=args.light_score,
             person_score=args.person_score,
             proximity_area=args.proximity_area,

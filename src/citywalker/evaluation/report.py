@@ -138,7 +138,8 @@ def _scenario_text(ev: Evaluation) -> list[str]:
     cfg = sc.get("config")
     if cfg:
         out.append(
-            f"- Rules: Turn |φ_action| > {cfg['turn_deg']:g}°; Detour |φ_action − φ_target| > {cfg['detour_deg']:g}°; "
+            f"- Rules: Turn |φ_action| > {cfg['turn_deg']:g}°; Detour |φ_action − φ_target| > {cfg['detour_deg']:g}° "
+            f"(both only where the 5th waypoint is more than {cfg.get('min_action_m', 0):g} m away); "
             f"Crossing: a traffic light with score > {cfg['light_score']:g}; Proximity: the largest person box "
             f"> {100 * cfg['proximity_area']:g} % of the image; Crowd: ≥ {cfg['crowd_persons']} persons with score "
             f"> {cfg['person_score']:g}; Other: none of these. Scenarios overlap."

@@ -2,7 +2,8 @@
 
 Turn and Detour come from geometry (the ground-truth actions and the target, agent frame, angles from +y):
 Turn: |φ_action| > turn_deg, φ_action the angle of the 5th ground-truth waypoint; Detour: |φ_action − φ_target|
-> detour_deg (wrapped to [−180°, 180°)). A sample that does not move (5th waypoint at the origin) turns nowhere.
+> detour_deg (wrapped to [−180°, 180°)). A sample whose 5th waypoint is no farther than min_action_m (1 m, the
+angle metrics' rule) turns nowhere: a standing agent's direction is noise.
 Crossing, Proximity and Crowd come from a detector run on the current frame: a traffic light with score >
 light_score; the largest person box (clipped to the image) covering more than proximity_area of the image; at
 least crowd_persons persons with score > person_score. Other: none of the five. Samples can be in several.
@@ -38,6 +39,9 @@ class ScenarioConfig:
     """Turn: |angle of the 5th ground-truth waypoint from forward| above this (degrees)"""
     detour_deg: float = 45.0
     """Detour: |angle between the 5th waypoint and the target direction| above this (degrees)"""
+    min_action_m: float = 1.0
+    """Turn and Detour need the 5th waypoint farther than this (metres): a (nearly) standing agent's direction is
+    noise, so it turns nowhere (the angle metrics' rule)"""
     light_score: float = 0.5
     """Crossing: a traffic light detected with a score above this"""
     person_score: float = 0.5
@@ -52,6 +56,8 @@ class ScenarioConfig:
             raise ValueError("turn_deg and detour_deg must be in (0, 180)")
         if not 0 < self.proximity_area <= 1:
             raise ValueError("proximity_area must be in (0, 1]")
+        if self.min_action_m < 0:
+            raise ValueError("min_action_m must be ≥ 0")
         if self.crowd_persons < 1:
             raise ValueError("crowd_persons must be ≥ 1")
 
@@ -62,11 +68,11 @@ class ScenarioConfig:
 def geometric_flags(
     waypoints: np.ndarray, targets: np.ndarray, config: ScenarioConfig | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Turn and Detour (N,) bool from ground-truth waypoints (N, 5, 2) and targets (N, 2), agent frame, any unit."""
+    """Turn and Detour (N,) bool from ground-truth waypoints (N, 5, 2) and targets (N, 2): agent frame, metres."""
     cfg = config or ScenarioConfig()
     last = np.asarray(waypoints, dtype=np.float64)[:, -1]
     targets = np.asarray(targets, dtype=np.float64)
-    moves = np.hypot(last[:, 0], last[:, 1]) > 1e-9
+    moves = np.hypot(last[:, 0], last[:, 1]) > max(cfg.min_action_m, 1e-9)
     has_target = np.hypot(targets[:, 0], targets[:, 1]) > 1e-9
     phi_action = agent_angle(last)
     turn = moves & (np.abs(phi_action) > math.radians(cfg.turn_deg))
@@ -113,7 +119,7 @@ def label_scenarios(
     cfg = config or ScenarioConfig()
     n = len(evalset)
     flags = np.zeros((n, len(SCENARIOS)), dtype=bool)
-    turn, detour = geometric_flags(evalset.waypoints, evalset.coords[:, 5], cfg)
+    turn, detour = geometric_flags(evalset.metres(evalset.waypoints), evalset.metres(evalset.coords)[:, 5], cfg)
     flags[:, SCENARIOS.index("Turn")] = turn
     flags[:, SCENARIOS.index("Detour")] = detour
     labelled = labelled_scenarios(detector)
