@@ -2,12 +2,13 @@
 — with EfficientNet-Lite0 (224×224) and the cpu_small network (4 × 256; random weights: speed does not depend
 on them), batch 1, on this machine's CPU cores.
 
-Runs, on the same episode (seed 0, forward, 80 pedestrians), in the same process:
+Variants, each on its own simulator with the same episode (seed 0, forward, 80 pedestrians), stepped in turn so
+that all see the same machine load:
 - `sim_only`: the straight-line baseline drives: the loop's cost without the policy (the baseline);
 - `policy`: the Navigator re-plans every control step, encoding only the newest frame (rolling cache);
 - `policy_plan_2.5hz`: the Navigator re-plans every other control step (the model's context is 1 Hz, its
   waypoints are carried over in between); the control loop still runs at 5 Hz;
-- `reencode`: the reference's way, re-encoding all 5 context frames every step (fewer steps: it is slow).
+- `reencode`: the reference's way, re-encoding all 5 context frames every step (every third round: it is slow).
 Each run is repeated for each torch thread count in --threads. Goal: ≥ 10 steps/s for `policy`. Besides wall
 time, each run reports process CPU time per step (all threads, renderer included): on a machine shared with
 other jobs the wall time measures the neighbours, and `steps_per_cpu_s` (1 thread) is what a dedicated machine
@@ -71,24 +72,39 @@ class ReencodePlanner(Navigator):
         return Plan(t, pose, wp[0].double().numpy() * self.step_length, float(torch.sigmoid(logit[0, 0])))
 
 
-def run(robot: SimRobot, planner, steps: int, plan_hz: float | None) -> dict:
+def make_runtime(robot: SimRobot, planner, plan_hz: float | None) -> Runtime:
     robot.reset(seed=0, scenario="forward")
     route = Route.from_latlon(robot.route, robot.geo)
-    tracker = RouteTracker.for_route(route)
     est = build_estimator("fused", robot.geo, start=tuple(route.local[0]))
     planner.reset()
-    rt = Runtime(robot, planner, est, tracker, Controller(ControllerConfig()), plan_hz=plan_hz)
-    rt.step()  # warm-up (first encode allocates)
-    n, t0, c0 = 0, time.perf_counter(), time.process_time()
-    while n < steps and not robot.done and not tracker.done:
-        rt.step()
-        n += 1
-    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    rt = Runtime(robot, planner, est, RouteTracker.for_route(route), Controller(ControllerConfig()), plan_hz=plan_hz)
+    rt.step()  # warm-up (the first encode allocates)
+    return rt
+
+
+def run_interleaved(variants: dict[str, tuple[Runtime, int]], steps: int) -> dict[str, dict]:
+    """Step every variant in turn (variant k only every k-th round) so that all see the same machine load."""
+    wall = dict.fromkeys(variants, 0.0)
+    cpu = dict.fromkeys(variants, 0.0)
+    count = dict.fromkeys(variants, 0)
+    for i in range(steps):
+        for name, (rt, every) in variants.items():
+            if i % every or rt.robot.done or rt.tracker.done:
+                continue
+            t0, c0 = time.perf_counter(), time.process_time()
+            rt.step()
+            wall[name] += time.perf_counter() - t0
+            cpu[name] += time.process_time() - c0
+            count[name] += 1
     return {
-        "steps": n,
-        "steps_per_s": round(n / wall, 2),
-        "ms_per_step": round(1000 * wall / n, 1),
-        "cpu_ms_per_step": round(1000 * cpu / n, 1),
+        name: {
+            "steps": n,
+            "steps_per_s": round(n / wall[name], 2),
+            "ms_per_step": round(1000 * wall[name] / n, 1),
+            "cpu_ms_per_step": round(1000 * cpu[name] / n, 1),
+            "steps_per_cpu_s": round(n / cpu[name], 2),
+        }
+        for name, n in count.items()
     }
 
 
@@ -98,17 +114,23 @@ def main() -> None:
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="torch thread counts to try")
     args = ap.parse_args()
     load_before = os.getloadavg()[0]
-    robot = SimRobot.create(sim_config(ClosedLoopConfig(), 2.5))
+    sim = sim_config(ClosedLoopConfig(), 2.5)
+    robots = [SimRobot.create(sim) for _ in range(4)]
     policy = make_policy()
     results: dict[str, dict] = {}
     for threads in args.threads:
         torch.set_num_threads(threads)
-        results[f"sim_only/{threads}t"] = run(robot, StraightPlanner(1.0), args.steps, None)
-        results[f"policy/{threads}t"] = run(robot, Navigator(policy, 1.0), args.steps, None)
-        results[f"policy_plan_2.5hz/{threads}t"] = run(robot, Navigator(policy, 1.0), args.steps, 2.5)
-        results[f"reencode/{threads}t"] = run(robot, ReencodePlanner(policy, 1.0), max(5, args.steps // 3), None)
+        variants = {
+            "sim_only": (make_runtime(robots[0], StraightPlanner(1.0), None), 1),
+            "policy": (make_runtime(robots[1], Navigator(policy, 1.0), None), 1),
+            "policy_plan_2.5hz": (make_runtime(robots[2], Navigator(policy, 1.0), 2.5), 1),
+            "reencode": (make_runtime(robots[3], ReencodePlanner(policy, 1.0), None), 3),
+        }
+        for name, r in run_interleaved(variants, args.steps).items():
+            results[f"{name}/{threads}t"] = r
         print(json.dumps({k: v for k, v in results.items() if k.endswith(f"/{threads}t")}), flush=True)
-    robot.env.close()
+    for robot in robots:
+        robot.env.close()
     policy = {k: v for k, v in results.items() if k.startswith("policy/")}
     best = max(v["steps_per_s"] for v in policy.values())
     best_cpu = max(v["steps_per_cpu_s"] for v in policy.values())

@@ -5,46 +5,47 @@
 - `navigator`: `Navigator` (policy + rolling caches of encoded frames and positions) and `StraightPlanner`.
 - `controller`: waypoints → (v, ω) with limits, look-ahead, watchdog and stop on arrival.
 - `robot`: the `Robot` interface (read, command, stop) and `SimRobot`.
-- `runtime`: one control step / one episode wiring all of the above.
+- `runtime`: one control step wiring all of the above.
 - `gps_server`: `citywalker serve-gps`, the phone GPS page (imports aiohttp only when used).
 - `closed_loop`: `citywalker closed-loop`, the benchmark in the simulator.
+
+Names are imported on first use, so `import citywalker.deploy.route` does not pull in torch.
 """
 
-from citywalker.deploy.controller import Command, Controller, ControllerConfig
-from citywalker.deploy.fusion import (
-    FusedEstimator,
-    FusionConfig,
-    GpsEstimator,
-    OdometryEstimator,
-    Pose,
-    Sensors,
-    build_estimator,
-)
-from citywalker.deploy.navigator import Navigator, NavigatorInputError, Plan, StaleInputError, StraightPlanner
-from citywalker.deploy.robot import Reading, Robot, SimRobot
-from citywalker.deploy.route import Route, RouteError, RouteTracker, load_route
+from __future__ import annotations
 
-__all__ = [
-    "Command",
-    "Controller",
-    "ControllerConfig",
-    "FusedEstimator",
-    "FusionConfig",
-    "GpsEstimator",
-    "Navigator",
-    "NavigatorInputError",
-    "OdometryEstimator",
-    "Plan",
-    "Pose",
-    "Reading",
-    "Robot",
-    "Route",
-    "RouteError",
-    "RouteTracker",
-    "Sensors",
-    "SimRobot",
-    "StaleInputError",
-    "StraightPlanner",
-    "build_estimator",
-    "load_route",
-]
+import importlib
+
+_WHERE = {
+    "Command": "controller",
+    "Controller": "controller",
+    "ControllerConfig": "controller",
+    "FusedEstimator": "fusion",
+    "FusionConfig": "fusion",
+    "GpsEstimator": "fusion",
+    "OdometryEstimator": "fusion",
+    "Pose": "fusion",
+    "Sensors": "fusion",
+    "build_estimator": "fusion",
+    "Navigator": "navigator",
+    "NavigatorInputError": "navigator",
+    "Plan": "navigator",
+    "StaleInputError": "navigator",
+    "StraightPlanner": "navigator",
+    "Reading": "robot",
+    "Robot": "robot",
+    "SimRobot": "robot",
+    "Route": "route",
+    "RouteError": "route",
+    "RouteTracker": "route",
+    "load_route": "route",
+    "Runtime": "runtime",
+}
+
+__all__ = sorted(_WHERE)
+
+
+def __getattr__(name: str):
+    if name not in _WHERE:
+        raise AttributeError(f"module 'citywalker.deploy' has no attribute {name!r}")
+    return getattr(importlib.import_module(f"citywalker.deploy.{_WHERE[name]}"), name)

@@ -28,10 +28,8 @@ from citywalker.atomic import atomic_path, atomic_write_json, atomic_write_text
 from citywalker.config import to_dict
 from citywalker.deploy.controller import Controller, ControllerConfig
 from citywalker.deploy.fusion import build_estimator
-from citywalker.deploy.navigator import Navigator, StraightPlanner
 from citywalker.deploy.robot import SimRobot
 from citywalker.deploy.route import Route, RouteTracker
-from citywalker.deploy.runtime import Runtime
 
 SCENARIOS = ("forward", "left", "right", "crossing", "crowd", "detour")
 PLANNERS = ("policy", "straight")
@@ -100,7 +98,8 @@ class ClosedLoopConfig:
 
 @dataclass
 class EpisodeResult:
-    """One finished episode; `trajectory` (N, 3) t, east, north (truth) and `estimate` (N, 2) the robot's belief."""
+    """One finished episode; `collided_with` what the first collision hit (building, pedestrian, a prop kind);
+    `trajectory` (N, 3) t, east, north (truth) and `estimate` (N, 2) the robot's belief."""
 
     planner: str
     gps_noise: float
@@ -116,6 +115,7 @@ class EpisodeResult:
     steps: int
     wall_s: float
     rejected_arrivals: int
+    collided_with: str | None = None
     route: list[list[float]] = field(default_factory=list)
     trajectory: list[list[float]] = field(default_factory=list)
     estimate: list[list[float]] = field(default_factory=list)
@@ -141,6 +141,8 @@ def sim_config(cfg: ClosedLoopConfig, gps_noise: float):
 
 def run_episode(robot: SimRobot, planner, cfg: ClosedLoopConfig, name: str, noise: float, scenario: str, seed: int):
     """Drive one episode to its end; returns an `EpisodeResult`."""
+    from citywalker.deploy.runtime import Runtime
+
     t0 = time.perf_counter()
     robot.reset(seed=seed, scenario=scenario)
     route = Route.from_latlon(robot.route, robot.geo)
@@ -176,6 +178,7 @@ def run_episode(robot: SimRobot, planner, cfg: ClosedLoopConfig, name: str, nois
         steps=steps,
         wall_s=time.perf_counter() - t0,
         rejected_arrivals=tracker.rejected_arrivals,
+        collided_with=ep.collisions[0]["with"] if ep.collisions else None,
         route=route.local.round(3).tolist(),
         trajectory=traj[:, :3].round(3).tolist(),
         estimate=np.asarray(estimate).round(3).tolist(),
@@ -205,6 +208,9 @@ def summarise(results: list[EpisodeResult]) -> list[dict[str, Any]]:
                     "path_length_ratio": float(np.mean([r.path_length / r.route_length for r in ok])) if ok else None,
                     "steps_per_s": sum(r.steps for r in rs) / max(1e-9, sum(r.wall_s for r in rs)),
                     "outcomes": {o: sum(r.outcome == o for r in rs) for o in sorted({r.outcome for r in rs})},
+                    "collided_with": {
+                        w: sum(r.collided_with == w for r in rs) for w in sorted({r.collided_with for r in rs} - {None})
+                    },
                 }
             )
     return rows
@@ -280,6 +286,8 @@ def run_closed_loop(cfg: ClosedLoopConfig, checkpoint: str | Path | None, out_di
     """Run every (planner, noise level, episode) not yet in `out_dir/episodes.jsonl`; write the reports.
     Returns the summary rows."""
     from tqdm import tqdm
+
+    from citywalker.deploy.navigator import Navigator, StraightPlanner
 
     cfg.validate()
     out = Path(out_dir)
