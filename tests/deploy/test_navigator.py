@@ -116,3 +116,11 @@ def test_straight_planner_walks_at_the_goal():
     np.testing.assert_allclose(plan.waypoints[:, 1], 0.0, atol=1e-9)
     np.testing.assert_allclose(plan.world()[-1], [0.0, 5.0], atol=1e-9)
     assert plan.arrival_prob is None
+
+
+def test_label_rate_is_read_from_the_training_config():
+    from citywalker.deploy.navigator import trained_label_rate
+
+    assert trained_label_rate({"data": {"samples": {"label_rate_hz": 2.0}}}) == 2.0
+    assert trained_label_rate({"data": {"samples": {"label_rate_hz": None}}}) is None
+    assert trained_label_rate(None) is None

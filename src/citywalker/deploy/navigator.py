@@ -109,6 +109,16 @@ class _TimeOrder:
         self.last = t
 
 
+def trained_label_rate(training: dict | None) -> float | None:
+    """The `label_rate_hz` recorded anywhere in a checkpoint's training config (None when absent or unset)."""
+    if isinstance(training, dict):
+        for k, v in training.items():
+            found = v if k == "label_rate_hz" and isinstance(v, int | float) else trained_label_rate(v)
+            if found:
+                return float(found)
+    return None
+
+
 class Navigator:
     """The CityWalker policy at run time (see the module docstring).
 
@@ -141,9 +151,13 @@ class Navigator:
 
     @classmethod
     def from_checkpoint(cls, path: str | Path, step_length: float, device: str = "cpu", **kwargs) -> Navigator:
+        """Load a policy; the label rate comes from the checkpoint's training config when it records one."""
         from citywalker.models.policy import load_policy
 
-        return cls(load_policy(path, device=device), step_length, **kwargs)
+        policy = load_policy(path, device=device)
+        if "rate_hz" not in kwargs:
+            kwargs["rate_hz"] = trained_label_rate(policy.config.training) or 1.0
+        return cls(policy, step_length, **kwargs)
 
     def reset(self) -> None:
         """Forget the history (a new route or a relocated robot)."""
