@@ -7,7 +7,7 @@ the label run uses one worker process, so its real-time factor is per core. The 
 On a machine shared with other jobs wall time overstates the cost; the CPU-time factor (video seconds per CPU
 second of the clip's worker) is reported beside it.
 
-    python bench/label_throughput.py [--seconds 60] [--kitti PATH]
+    python bench/label_throughput.py [--seconds 60] [--kitti PATH] [--vo-param KEY=VALUE ...]
 
 The last line of standard output is the JSON.
 """
@@ -89,9 +89,11 @@ def decode_only(path: Path, rate_hz: float) -> dict:
     }
 
 
-def label(path: Path, out: Path, rate_hz: float) -> dict:
+def label(path: Path, out: Path, rate_hz: float, vo_params: list[str]) -> dict:
     cmd = [sys.executable, "-m", "citywalker", "label", str(path), "--out", str(out), "--workers", "1"]
     cmd += ["--pose-rate", str(rate_hz), "--no-progress"]
+    for kv in vo_params:
+        cmd += ["--vo-param", kv]
     env = dict(os.environ, PYTHONPATH=str(REPO / "src") + os.pathsep + os.environ.get("PYTHONPATH", ""))
     t0 = time.perf_counter()
     res = subprocess.run(cmd, capture_output=True, text=True, env=env)
@@ -122,6 +124,7 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=60.0, help="length of the bench video")
     ap.add_argument("--rate", type=float, default=5.0, help="pose rate (Hz)")
     ap.add_argument("--kitti", type=Path, default=KITTI)
+    ap.add_argument("--vo-param", action="append", default=[], metavar="KEY=VALUE", help="opencv VO parameter")
     args = ap.parse_args()
     if not (args.kitti / "image_0").is_dir():
         raise SystemExit(f"{args.kitti}: KITTI-07 dev frames not found (pass --kitti)")
@@ -133,7 +136,7 @@ def main() -> None:
         (tmp / "kitti640.intrinsics.json").write_text(json.dumps(to_dict(k)))
         encode_s = time.perf_counter() - t0
         base = decode_only(video, args.rate)
-        lab = label(video, tmp / "ds", args.rate)
+        lab = label(video, tmp / "ds", args.rate, args.vo_param)
         peak_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
         size_mb = video.stat().st_size / 2**20
     vo_s = lab["clip_wall_s"]
@@ -144,6 +147,7 @@ def main() -> None:
         "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, no GPU",
         "video": {"size": [W, H], "fps": FPS, "seconds": args.seconds, "codec": "h264", "mb": round(size_mb, 1)},
         "pose_rate_hz": args.rate,
+        "vo_params": args.vo_param,
         "encode_s": round(encode_s, 1),
         "decode_only": base,
         "label": lab,

@@ -9,7 +9,8 @@ Per frame: Shi–Tomasi corners tracked by pyramidal Lucas–Kanade and re-track
 (so tracks drift from keyframe to keyframe, not frame by frame) → PnP + RANSAC against the tracks that have 3-D
 points → Levenberg–Marquardt refinement on the inliers. A new keyframe is made when the image motion not explained
 by rotation exceeds `kf_parallax_px`, or few 3-D points remain: pending tracks are triangulated (cheirality,
-reprojection and ray-angle checks) and new corners are detected in empty image areas. Frames seen before
+reprojection and ray-angle checks), mapped points whose rays have widened are re-triangulated, and new corners
+are detected in empty image areas. Frames seen before
 initialisation are located by PnP once the map exists. Tracking loss (few inliers, a cut, a black frame, no
 parallax for too long) ends the segment with that reason, and the next frame starts a new one.
 """
@@ -60,6 +61,11 @@ class OpenCVVOConfig:
         pure_rotation_deg: a frame turning more than this with almost no parallax counts as pure rotation.
         refine_to_keyframe: re-track each point from the last keyframe's image (less drift than chaining).
         refine_max_px: largest disagreement between chained and re-tracked positions before a track is dropped.
+        retriangulate: at each keyframe, re-triangulate mapped points from their birth keyframe to the new one
+            when the rays are now `retriangulate_gain` times wider apart (a better-conditioned depth; points
+            are otherwise fixed at the ~1° of parallax that first admitted them, and their depth errors feed the
+            scale of every later PnP pose). On KITTI-07 dev: ATE 0.198 → 0.160 m at 10 Hz.
+        retriangulate_gain: how much wider the rays must be before a point is replaced.
         ba_window: keyframes refined together by local bundle adjustment at each new keyframe (0: off, the
             default: on KITTI-07 it fits the images better but the ground truth worse, see docs/labeling.md);
             the oldest keyframe of the window stays fixed and the distance from it to the next keeps the scale.
@@ -91,6 +97,8 @@ class OpenCVVOConfig:
     pure_rotation_deg: float = 0.5
     refine_to_keyframe: bool = True
     refine_max_px: float = 2.0
+    retriangulate: bool = True
+    retriangulate_gain: float = 1.5
     ba_window: int = 0
     ba_iterations: int = 5
     seed: int = 0
@@ -149,6 +157,7 @@ class _Tracker:
         self.kf_pts = np.zeros((0, 2), np.float32)
         self.kf_of = np.zeros(0, np.int32)
         self.xyz = np.zeros((0, 3))
+        self.ray_deg = np.zeros(0)  # angle between the rays each 3-D point was triangulated from
         self.last_kf_pts = np.zeros((0, 2), np.float32)
         self.tid = np.zeros(0, np.int64)
         self.next_id = 0
@@ -163,7 +172,7 @@ class _Tracker:
         self.tvec = np.zeros(3)
 
     def _keep(self, m: np.ndarray) -> None:
-        for name in ("pts", "prev_pts", "kf_pts", "kf_of", "xyz", "last_kf_pts", "tid"):
+        for name in ("pts", "prev_pts", "kf_pts", "kf_of", "xyz", "ray_deg", "last_kf_pts", "tid"):
             setattr(self, name, getattr(self, name)[m])
 
     def finish(self, reason: str) -> None:
@@ -258,6 +267,7 @@ class _Tracker:
         self.last_kf_pts = np.vstack([self.last_kf_pts, c])
         self.kf_of = np.concatenate([self.kf_of, np.full(n, kf_index, np.int32)])
         self.xyz = np.vstack([self.xyz, np.full((n, 3), np.nan)])
+        self.ray_deg = np.concatenate([self.ray_deg, np.zeros(n)])
         self.tid = np.concatenate([self.tid, np.arange(self.next_id, self.next_id + n)])
         self.next_id += n
 
@@ -325,7 +335,7 @@ class _Tracker:
             return  # mostly rotation so far: wait for more baseline
         p1 = np.hstack([r, tv.reshape(3, 1)])
         inl = mask.ravel() > 0
-        xyz, good, _ = self._triangulate(self.kfs[0], p1, self.kf_pts, self.pts)
+        xyz, good, _, ang = self._triangulate(self.kfs[0], p1, self.kf_pts, self.pts)
         good &= inl
         if good.sum() < 2 * cfg.min_inliers:
             return  # mostly rotation so far: wait for more baseline
@@ -333,6 +343,7 @@ class _Tracker:
         self.kf_row = [0]
         self._keep(inl)
         self.xyz[good[inl]] = xyz[good][:, :]
+        self.ray_deg[good[inl]] = ang[good]
         self.kfs.append(p1)
         self.n_keyframes += 2
         # locate the frames seen while waiting, by PnP against the new map
@@ -412,10 +423,18 @@ class _Tracker:
     def _keyframe(self, img: np.ndarray, pose: np.ndarray) -> None:
         self.kfs.append(pose)
         self.n_keyframes += 1
-        sel = np.nonzero(np.isnan(self.xyz[:, 0]))[0]
+        if self.cfg.retriangulate:
+            sel = np.arange(len(self.pts))
+        else:
+            sel = np.nonzero(np.isnan(self.xyz[:, 0]))[0]
         births = np.array(self.kfs)[self.kf_of[sel]]  # (n, 3, 4): each pending point's birth keyframe
-        xyz, good, bad = self._triangulate(births, pose, self.kf_pts[sel], self.pts[sel])
-        self.xyz[sel[good]] = xyz[good]
+        xyz, good, bad, ang = self._triangulate(births, pose, self.kf_pts[sel], self.pts[sel])
+        pending = np.isnan(self.xyz[sel, 0])
+        # a mapped point is re-triangulated when its rays are now clearly wider apart (a better depth)
+        better = good & (pending | (ang > self.cfg.retriangulate_gain * self.ray_deg[sel]))
+        self.xyz[sel[better]] = xyz[better]
+        self.ray_deg[sel[better]] = ang[better]
+        bad &= pending
         drop = np.zeros(len(self.pts), bool)
         drop[sel[bad]] = True
         self._keep(~drop)
@@ -475,8 +494,8 @@ class _Tracker:
     # ------------------------------------------------------------------ geometry helpers
     def _triangulate(
         self, pa: np.ndarray, pb: np.ndarray, xa: np.ndarray, xb: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Points seen at xa (N, 2) by cameras pa and at xb by pb → (xyz (N, 3), good, bad).
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Points seen at xa (N, 2) by cameras pa and at xb by pb → (xyz (N, 3), good, bad, ray angle (N,) °).
 
         pa, pb: world-to-camera 3×4, one for all points or (N, 3, 4) one per point. Linear (DLT) triangulation
         in normalised coordinates, batched. good: in front of both, reprojecting within `reproj_max_px`, rays at
@@ -486,7 +505,7 @@ class _Tracker:
         n = len(xa)
         if n == 0:
             z = np.zeros(0, bool)
-            return np.zeros((0, 3)), z, z
+            return np.zeros((0, 3)), z, z, np.zeros(0)
         pa = np.broadcast_to(pa, (n, 3, 4))
         pb = np.broadcast_to(pb, (n, 3, 4))
         rows = []
@@ -510,7 +529,7 @@ class _Tracker:
         ra, rb = xyz - centres[0], xyz - centres[1]
         cosang = (ra * rb).sum(1) / (np.linalg.norm(ra, axis=1) * np.linalg.norm(rb, axis=1) + 1e-12)
         wide = cosang < np.cos(np.radians(self.cfg.min_angle_deg))
-        return xyz, ok & wide, ~ok
+        return xyz, ok & wide, ~ok, np.degrees(np.arccos(np.clip(cosang, -1, 1)))
 
     def _pnp(self, xyz: np.ndarray, uv: np.ndarray, guess: np.ndarray) -> np.ndarray | None:
         if len(xyz) < self.cfg.min_inliers:
