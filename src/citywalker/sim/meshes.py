@@ -23,10 +23,19 @@ BAY_M, FLOOR_M, SHOP_M = 3.0, 3.2, 4.0
 
 
 class MeshBuilder:
-    """Accumulates triangles in the static vertex layout."""
+    """Accumulates triangles in the static vertex layout.
+
+    Triangles are counter-clockwise seen from the side they face. The renderer culls faces turned away from the
+    camera, so surfaces that may be seen from behind (props with open ends, signal lamps, thin boards) are
+    two-sided: added while `two_sided` is True (the default), each triangle is followed by a copy wound the other
+    way, which is what the rasteriser draws when the original faces away — the same pixels as drawing it
+    without culling. Closed solids seen only from outside (the ground, sidewalks, buildings) are added with
+    `two_sided = False`, and their hidden back faces are never rasterised.
+    """
 
     def __init__(self) -> None:
         self.chunks: list[np.ndarray] = []
+        self.two_sided = True
 
     def array(self) -> np.ndarray:
         if not self.chunks:
@@ -49,6 +58,9 @@ class MeshBuilder:
         v[:, 8] = LAYER[layer]
         v[:, 9:12] = np.broadcast_to(np.asarray(tint, dtype=np.float64).reshape(-1, 3), (n, 3))
         v[:, 12], v[:, 13] = signal, lamp
+        if self.two_sided:  # each triangle (a, b, c) then (b, a, c): see the class docstring
+            tri = v.reshape(-1, 3, STATIC_FLOATS)
+            v = np.stack([tri, tri[:, [1, 0, 2]]], axis=1).reshape(-1, STATIC_FLOATS)
         self.chunks.append(v)
 
     def quad(self, p0, p1, p2, p3, uv=((0, 0), (1, 0), (1, 1), (0, 1)), layer="plain", tint=(1, 1, 1), **kw) -> None:
@@ -230,6 +242,7 @@ def prop_mesh(mb: MeshBuilder, p: Prop, z: float, rng: np.random.Generator) -> N
 def city_mesh(world: World) -> np.ndarray:
     """Every static surface of `world` in the static vertex layout (N, STATIC_FLOATS) float32."""
     mb = MeshBuilder()
+    mb.two_sided = False  # the ground, sidewalks, curbs, lawns and buildings: closed, seen from outside
     rng = np.random.default_rng(np.random.SeedSequence([world.seed, 0x3E5]))
     b = world.bounds
     # ground in 40 m tiles (so the renderer can cull them), with a far apron beyond the city
@@ -258,15 +271,18 @@ def city_mesh(world: World) -> np.ndarray:
             lot = blk.lot
             lr = [(lot.x0, lot.y0), (lot.x1, lot.y0), (lot.x1, lot.y1), (lot.x0, lot.y1)]
             mb.quad(*[(x, y, CURB_M + 0.02) for x, y in lr], uv=[(x / 4, y / 4) for x, y in lr], layer="grass")
+            mb.two_sided = True
             for i in range(4):  # low hedge around the park
                 a, c = lr[i], lr[(i + 1) % 4]
                 mx, my = (a[0] + c[0]) / 2, (a[1] + c[1]) / 2
                 yaw = math.atan2(c[0] - a[0], c[1] - a[1])
                 hl = math.hypot(c[0] - a[0], c[1] - a[1]) / 2
                 mb.box(mx, my, yaw, hl, 0.3, CURB_M, CURB_M + 0.8, "leaves", (0.8, 0.9, 0.8), uv_m=1.0)
+            mb.two_sided = False
     for bd in world.buildings + world.backdrop():
         building_mesh(mb, bd, CURB_M if bd in world.buildings else 0.0)
     _road_markings(mb, world)
+    mb.two_sided = True  # props and signals: open boxes, boards and lamps may be seen from behind or below
     for p in world.props:
         z = world.ground_z(p.x, p.y)
         if p.kind == "tree" and world.surface(p.x, p.y) == "lot":

@@ -28,12 +28,13 @@ from tqdm import tqdm
 from citywalker.atomic import atomic_write_json, atomic_write_text
 from citywalker.config import to_dict
 from citywalker.dataset.format import ClipRecord, DatasetInfo, DatasetWriter, Intrinsics
-from citywalker.sim.annotate import annotate_frame
+from citywalker.sim.annotate import Annotator
 from citywalker.sim.camera import camera_pose, intrinsics_of
 from citywalker.sim.config import CameraConfig, LookConfig, SimConfig
 from citywalker.sim.crowd import Crowd, lerp_instances
 from citywalker.sim.drivers import CarDriver, HeadRig, PathFollower
 from citywalker.sim.gps import GpsModel, gps_csv
+from citywalker.sim.pipeline import View, record_views
 from citywalker.sim.planner import SCENARIOS, Path, RoutePlanner
 from citywalker.sim.renderer import Renderer
 from citywalker.sim.textures import load as load_textures
@@ -49,19 +50,21 @@ CROWD_HZ = 10.0
 
 @dataclass
 class Scene:
-    """A city with its planner, crowd and renderer: built once, used for many frames."""
+    """A city with its planner, crowd, renderer and annotator: built once, used for many frames."""
 
     cfg: SimConfig
     world: World = field(init=False)
     planner: RoutePlanner = field(init=False)
     crowd: Crowd = field(init=False)
     renderer: Renderer = field(init=False)
+    annotator: Annotator = field(init=False)
 
     def __post_init__(self) -> None:
         self.world = World.generate(self.cfg.city, self.cfg.seed)
         self.planner = RoutePlanner(self.world)
         self.crowd = Crowd(self.world, self.planner, 0.1)
         self.renderer = Renderer(self.world, self.cfg.look, load_textures(self.cfg.look.textures, self.cfg.seed))
+        self.annotator = Annotator(self.world)
 
     def close(self) -> None:
         self.renderer.release()
@@ -212,34 +215,35 @@ def record_walk_video(job: WalkJob, spec: dict[str, Any], progress: bool = True)
         follower = None
         car = CarDriver(world, rng, speed=float(rng.uniform(7.0, 11.0)))
         meta.update({"speed": car.speed, "camera_height": CAR_HEIGHT_M})
-    times, poses, rows = [], [], []
+    times: list[float] = []
+    poses: list[np.ndarray] = []
     video = out / "videos" / f"{stem}.mp4"
     clock = CrowdClock(scene, rng, follower if spec["kind"] == "walk" else None)
-    last_xy = None
+
+    def views():
+        last_xy = None
+        for i in tqdm(range(n_frames), desc=stem, unit="frame", disable=not progress, leave=False):
+            t = i * dt
+            people, walker_xy, walker_h = clock.at(t)
+            if spec["kind"] == "walk":
+                moved = 0.0 if last_xy is None else float(np.hypot(*(walker_xy - last_xy)))
+                last_xy = walker_xy
+                x, y = walker_xy
+                pose = rig.pose(t, x, y, world.ground_z(x, y), walker_h, moved, dt)
+                agent_xy = walker_xy
+            else:
+                car.step(t, dt)
+                x, y = car.pos
+                vib = 0.004 * math.sin(2 * math.pi * 7.3 * t)
+                pose = camera_pose(x, y, CAR_HEIGHT_M + vib, car.heading, math.radians(-2.0))
+                agent_xy = car.pos
+            times.append(t)
+            poses.append(pose)
+            yield View(t, pose, people, True, np.array(agent_xy, dtype=np.float64))
+
     try:
         with open_video(video, job.width, job.height, job.fps) as writer:
-            for i in tqdm(range(n_frames), desc=stem, unit="frame", disable=not progress, leave=False):
-                t = i * dt
-                people, walker_xy, walker_h = clock.at(t)
-                if spec["kind"] == "walk":
-                    moved = 0.0 if last_xy is None else float(np.hypot(*(walker_xy - last_xy)))
-                    last_xy = walker_xy
-                    x, y = walker_xy
-                    pose = rig.pose(t, x, y, world.ground_z(x, y), walker_h, moved, dt)
-                    agent_xy = walker_xy
-                else:
-                    car.step(t, dt)
-                    x, y = car.pos
-                    vib = 0.004 * math.sin(2 * math.pi * 7.3 * t)
-                    pose = camera_pose(x, y, CAR_HEIGHT_M + vib, car.heading, math.radians(-2.0))
-                    agent_xy = car.pos
-                frame = scene.renderer.render(pose, k, job.width, job.height, t, people)
-                rows.append(
-                    annotate_frame(world, t, pose, k, job.width, job.height, people, scene.renderer.depth(), agent_xy)
-                )
-                writer.write(frame)
-                times.append(t)
-                poses.append(pose)
+            rows = record_views(scene.renderer, scene.annotator, k, job.width, job.height, views(), writer)
             write_tum(out / "gt" / f"{stem}.tum", Trajectory(np.array(times), np.array(poses)))
             atomic_write_text(out / "annotations" / f"{stem}.jsonl", "".join(json.dumps(r) + "\n" for r in rows))
             atomic_write_json(out / "videos" / f"{stem}.intrinsics.json", intrinsics_json(k))
@@ -367,10 +371,11 @@ def _record_expert_clip(
     every = int(round(job.fps / job.pose_hz))
     timeout = 60.0 + 3.0 * path.length / job.speed_mps
     pitch = math.radians(float(rng.uniform(-3.0, 2.0)))
-    t_frames, frame_poses, pose_t, pose_rows, rows, fixes = [], [], [], [], [], []
+    t_frames, frame_poses, pose_t, pose_rows, fixes = [], [], [], [], []
     video_rel = f"videos/{clip_id}.mp4"
-    i = 0
-    with open_video(writer.root / video_rel, job.width, job.height, job.fps) as vw:
+
+    def views():
+        i = 0
         while True:
             t = i * dt
             if i > 0:
@@ -381,24 +386,22 @@ def _record_expert_clip(
             shake = 0.003 * math.sin(2 * math.pi * 3.1 * t)
             pose = camera_pose(x, y, world.ground_z(x, y) + job.camera_height_m + shake, follower.heading, pitch)
             people = crowd.instances(world)
-            frame = scene.renderer.render(pose, k, job.width, job.height, t, people)
             fix = gps.update(t, follower.pos)
             if fix is not None:
                 fixes.append(fix)
-            if i % every == 0:
-                rows.append(
-                    annotate_frame(
-                        world, t, pose, k, job.width, job.height, people, scene.renderer.depth(), follower.pos
-                    )
-                )
+            pose_row = i % every == 0
+            if pose_row:
                 pose_t.append(t)
                 pose_rows.append(pose)
-            vw.write(frame)
             t_frames.append(t)
             frame_poses.append(pose)
+            yield View(t, pose, people, pose_row, np.array(follower.pos, dtype=np.float64))
             i += 1
             if (follower.done and i % every == 1) or t > timeout:
-                break
+                return
+
+    with open_video(writer.root / video_rel, job.width, job.height, job.fps) as vw:
+        rows = record_views(scene.renderer, scene.annotator, k, job.width, job.height, views(), vw)
     reached = follower.done
     rec = ClipRecord(
         id=clip_id,

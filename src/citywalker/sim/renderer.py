@@ -1,12 +1,15 @@
 """Offscreen OpenGL rendering of a `World` with moderngl: EGL (Mesa llvmpipe on a CPU, or a GPU driver).
 
 One draw call for the static city (a texture array, per-vertex tint, signal lamps lit from a per-frame state
-array), one instanced call for pedestrians (animated in the vertex shader), a sky pass first. Sun and ambient
+array), one instanced call for pedestrians (animated in the vertex shader), then the sky on the far plane where
+nothing else was drawn (the depth test skips its shader elsewhere). Sun and ambient
 light come from the time of day; exponential fog blends into the horizon colour. No anisotropic filtering (ten
 times slower on llvmpipe for little gain at these sizes).
 
 `render` returns RGB uint8 (H, W, 3), top row first, drawn with exactly the projection of
 `citywalker.sim.camera.project`; `depth` returns the metric depth of the last frame, for visibility tests.
+`render` = `submit` (queue the draws and hand them to the rasteriser threads) + `read` (wait for the pixels), so
+a caller can overlap its own work with the rasterisation of a frame.
 """
 
 from __future__ import annotations
@@ -122,7 +125,7 @@ void main() { f_color = vec4(shade(v_col, v_nrm, v_dist), 1.0); }
 _SKY_VS = """
 #version 330
 in vec2 in_xy;
-void main() { gl_Position = vec4(in_xy, 0.0, 1.0); }
+void main() { gl_Position = vec4(in_xy, 1.0, 1.0); }  // on the far plane: drawn last, only where nothing else is
 """
 
 _SKY_FS = """
@@ -166,6 +169,18 @@ def create_context():
         "cannot create an OpenGL 3.3 context for the simulator (" + "; ".join(errors) + "). Headless machines need "
         "EGL and Mesa's software rasteriser: apt-get install libegl1 libgl1-mesa-dri (Debian/Ubuntu), or a GPU driver"
     )
+
+
+def _gl_flush(ctx):
+    """glFlush of `ctx` (hands the queued draws to the rasteriser threads without waiting), or None where the
+    context's loader does not expose it (the frame is then rasterised when it is read)."""
+    try:
+        import ctypes
+
+        address = ctx.mglo._context.load("glFlush")
+        return ctypes.CFUNCTYPE(None)(address) if address else None
+    except Exception:  # noqa: BLE001 - a private moderngl attribute: any failure means no early flush
+        return None
 
 
 @dataclass
@@ -282,6 +297,8 @@ class Renderer:
         self.tex.anisotropy = 1.0
         self._fbos: dict[tuple[int, int], object] = {}
         self._last_fbo = None
+        self._rgb_buf: bytearray | None = None
+        self._gl_flush = _gl_flush(ctx)
         self._set_lighting()
 
     def _chunk(self, verts: np.ndarray) -> np.ndarray:
@@ -374,24 +391,38 @@ class Renderer:
         pedestrians: PedestrianInstances | None = None,
     ) -> np.ndarray:
         """RGB (height, width, 3) uint8 seen from camera-to-world `pose` (OpenCV axes) at simulated time t."""
-        with self.ctx:  # make this context current: another renderer in the process may have switched it
-            return self._render(pose, k, width, height, t, pedestrians)
+        self.submit(pose, k, width, height, t, pedestrians)
+        return self.read()
 
-    def _render(self, pose, k, width, height, t, pedestrians) -> np.ndarray:
+    def submit(
+        self,
+        pose: np.ndarray,
+        k: Intrinsics,
+        width: int,
+        height: int,
+        t: float = 0.0,
+        pedestrians: PedestrianInstances | None = None,
+    ) -> None:
+        """Start drawing a frame (the arguments of `render`) and return without waiting for its pixels.
+
+        The rasteriser works on it in its own threads while the caller does something else (the next simulation
+        step, the annotations of the previous frame); `read` then waits for the pixels.
+        """
+        with self.ctx:  # make this context current: another renderer in the process may have switched it
+            self._draw(pose, k, width, height, t, pedestrians)
+            if self._gl_flush is not None:
+                self._gl_flush()
+
+    def _draw(self, pose, k, width, height, t, pedestrians) -> None:
         import moderngl
 
         ctx = self.ctx
         fbo = self._fbo(width, height)
         fbo.use()
         ctx.viewport = (0, 0, width, height)
-        ctx.disable(moderngl.CULL_FACE)
         ctx.clear(*self.light.horizon, 1.0)
-        ctx.disable(moderngl.DEPTH_TEST)
-        self.sky_prog["u_c2w"].write(np.ascontiguousarray(pose[:3, :3].T, dtype=np.float32).tobytes())
-        self.sky_prog["u_k"].value = (k.fx, k.fy, k.cx, k.cy)
-        self.sky_prog["u_size"].value = (float(width), float(height))
-        self.sky_vao.render(moderngl.TRIANGLES)
         ctx.enable(moderngl.DEPTH_TEST)
+        ctx.depth_func = "<"
         view = world_to_camera(pose).astype(np.float32)
         proj = gl_projection(k, width, height, NEAR_M, FAR_M).astype(np.float32)
         states = np.zeros(MAX_SIGNALS, np.float32)
@@ -404,8 +435,13 @@ class Renderer:
         self.static_prog["u_states"].write(states.tobytes())
         self.tex.use(0)
         self.static_prog["u_tex"].value = 0
+        # faces turned away are hidden (closed solids) or have a copy wound the other way (two-sided surfaces,
+        # see meshes.MeshBuilder): culling them spares the rasteriser about a third of its work
+        ctx.enable(moderngl.CULL_FACE)
+        ctx.front_face, ctx.cull_face = "ccw", "back"
         for first, count in self._visible_runs(pose, k, width, height):
             self.static_vao.render(moderngl.TRIANGLES, vertices=count, first=first)
+        ctx.disable(moderngl.CULL_FACE)
         if pedestrians is not None and len(pedestrians.heading):
             inst = pedestrians.packed()
             # draw only people in front of the camera and within the fog's reach
@@ -416,21 +452,43 @@ class Renderer:
             if len(inst):
                 self.inst_vbo.write(np.ascontiguousarray(inst).tobytes())
                 self.ped_vao.render(moderngl.TRIANGLES, instances=len(inst))
+        # the sky last, on the far plane: only pixels nothing else covered run its shader
+        ctx.depth_func = "<="
+        self.sky_prog["u_c2w"].write(np.ascontiguousarray(pose[:3, :3].T, dtype=np.float32).tobytes())
+        self.sky_prog["u_k"].value = (k.fx, k.fy, k.cx, k.cy)
+        self.sky_prog["u_size"].value = (float(width), float(height))
+        self.sky_vao.render(moderngl.TRIANGLES)
+        ctx.depth_func = "<"
         self._last_fbo = fbo
-        raw = fbo.read(components=3, alignment=1)
-        img = np.frombuffer(raw, np.uint8).reshape(height, width, 3)
-        return np.ascontiguousarray(img[::-1])
+
+    def _read_fbo(self, what: str):
+        if self._last_fbo is None:
+            raise RuntimeError(f"render a frame before asking for its {what}")
+        return self._last_fbo
+
+    def read(self) -> np.ndarray:
+        """RGB (H, W, 3) uint8 of the last submitted frame, top row first (waits for the rasteriser)."""
+        fbo = self._read_fbo("pixels")
+        w, h = fbo.size
+        if self._rgb_buf is None or len(self._rgb_buf) != w * h * 3:
+            self._rgb_buf = bytearray(w * h * 3)
+        with self.ctx:
+            fbo.read_into(self._rgb_buf, components=3, alignment=1)
+        return np.frombuffer(self._rgb_buf, np.uint8).reshape(h, w, 3)[::-1].copy()
+
+    def depth_window(self) -> np.ndarray:
+        """The depth buffer of the last frame: window values in [0, 1], (H, W) float32, top row first.
+        `citywalker.sim.annotate.WindowDepth` turns it into metric depth where it is looked at."""
+        fbo = self._read_fbo("depth")
+        w, h = fbo.size
+        buf = np.empty((h, w), np.float32)
+        with self.ctx:
+            fbo.read_into(buf, components=1, attachment=-1, dtype="f4", alignment=1)
+        return buf[::-1]
 
     def depth(self) -> np.ndarray:
         """Metric depth z (H, W) along the optical axis of the last rendered frame, top row first."""
-        if self._last_fbo is None:
-            raise RuntimeError("render a frame before asking for its depth")
-        fbo = self._last_fbo
-        w, h = fbo.size
-        with self.ctx:
-            raw = fbo.read(components=1, attachment=-1, dtype="f4", alignment=1)
-        d = np.frombuffer(raw, np.float32).reshape(h, w)[::-1]
-        return depth_from_buffer(d)
+        return depth_from_buffer(self.depth_window())
 
     def release(self) -> None:
         self.ctx.release()

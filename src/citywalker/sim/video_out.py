@@ -1,8 +1,14 @@
-"""H.264 video writing with PyAV (libx264, yuv420p), atomically: the file appears under its name only when whole."""
+"""H.264 video writing with PyAV (libx264, yuv420p), atomically: the file appears under its name only when whole.
+
+Frames are encoded on the writer's own thread (PyAV converts and encodes without holding the GIL), so the
+caller renders the next frame meanwhile; the bitstream is the same as encoding in the caller's thread.
+"""
 
 from __future__ import annotations
 
 import contextlib
+import queue
+import threading
 from collections.abc import Iterator
 from fractions import Fraction
 from pathlib import Path
@@ -11,15 +17,23 @@ import numpy as np
 
 from citywalker.atomic import atomic_path
 
+QUEUE_FRAMES = 8  # frames waiting for the encoder at most (640×360: under 6 MB)
+
 
 class VideoWriter:
-    """Encode RGB uint8 frames (H, W, 3) at a constant rate; frame i has presentation time i / fps seconds."""
+    """Encode RGB uint8 frames (H, W, 3) at a constant rate; frame i has presentation time i / fps seconds.
+
+    `write` queues the frame and returns; the array is encoded later, so the caller must not change it
+    afterwards. An encoder error is raised by the next `write` or by `close`.
+    """
 
     def __init__(self, path: Path, width: int, height: int, fps: int, crf: int = 23, preset: str = "superfast"):
         import av
 
         if width % 2 or height % 2:
             raise ValueError(f"{path}: H.264 (yuv420p) needs even frame sizes, got {width}×{height}")
+        self.path = path
+        self.width, self.height = width, height
         self.container = av.open(str(path), mode="w")
         self.stream = self.container.add_stream("libx264", rate=fps)
         self.stream.width, self.stream.height = width, height
@@ -31,19 +45,50 @@ class VideoWriter:
         self.stream.codec_context.thread_count = 2
         self.frames = 0
         self._av = av
+        self._queue: queue.Queue[np.ndarray | None] = queue.Queue(maxsize=QUEUE_FRAMES)
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name="h264-encoder", daemon=True)
+        self._thread.start()
 
     def write(self, rgb: np.ndarray) -> None:
-        frame = self._av.VideoFrame.from_ndarray(np.ascontiguousarray(rgb), format="rgb24")
-        frame.pts = self.frames
-        frame.time_base = self.time_base
-        for packet in self.stream.encode(frame):
-            self.container.mux(packet)
+        if self._error is not None:
+            raise RuntimeError(f"{self.path}: encoding failed: {self._error}") from self._error
+        if rgb.shape != (self.height, self.width, 3) or rgb.dtype != np.uint8:
+            raise ValueError(
+                f"{self.path}: expected ({self.height}, {self.width}, 3) uint8, got {rgb.shape} {rgb.dtype}"
+            )
+        self._queue.put(np.ascontiguousarray(rgb))
         self.frames += 1
 
+    def _run(self) -> None:
+        pts = 0
+        while True:
+            rgb = self._queue.get()
+            if rgb is None:
+                return
+            if self._error is not None:
+                continue  # keep draining so that `write` never blocks on a dead encoder
+            try:
+                frame = self._av.VideoFrame.from_ndarray(rgb, format="rgb24")
+                frame.pts = pts
+                frame.time_base = self.time_base
+                for packet in self.stream.encode(frame):
+                    self.container.mux(packet)
+                pts += 1
+            except BaseException as e:  # noqa: BLE001 - handed to the caller's thread
+                self._error = e
+
     def close(self) -> None:
-        for packet in self.stream.encode():
-            self.container.mux(packet)
-        self.container.close()
+        self._queue.put(None)
+        self._thread.join()
+        try:
+            if self._error is None:
+                for packet in self.stream.encode():
+                    self.container.mux(packet)
+        finally:
+            self.container.close()
+        if self._error is not None:
+            raise RuntimeError(f"{self.path}: encoding failed: {self._error}") from self._error
 
 
 @contextlib.contextmanager
