@@ -84,7 +84,8 @@ def test_eval_end_to_end(tiny_expert, tiny_checkpoint, tmp_path):
     ckpt_a, ckpt_b = tiny_checkpoint("a.ckpt", seed=0), tiny_checkpoint("b.ckpt", seed=1)
     out = tmp_path / "results" / "run"
     argv = ["eval", "--checkpoint", str(ckpt_a), "--name", "ours", "--data", str(tiny_expert)]
-    assert main([*argv, "--compare", f"seed1={ckpt_b}", "--out", str(out)]) == 0
+    assert main([*argv, "--compare", f"seed1={ckpt_b}", "--out", str(out), "--qualitative", "Crowd", "All"]) == 0
+    assert sorted(p.name for p in out.glob("qualitative_*.png")) == ["qualitative_all.png", "qualitative_crowd.png"]
 
     metrics = json.loads((out / "metrics.json").read_text())
     assert list(metrics["methods"]) == ["ours", "seed1", "constant velocity", "straight to target"]
@@ -166,3 +167,5 @@ def test_bad_inputs_fail_clearly(tiny_expert, tmp_path, capsys):
     assert "model=PATH" in capsys.readouterr().err
     assert main(["scenarios", str(tmp_path)]) == 2
     assert "dataset.json" in capsys.readouterr().err
+    assert main(["eval", "--data", str(tiny_expert), "--qualitative", "Turns"]) == 2
+    assert "unknown scenario" in capsys.readouterr().err

@@ -26,6 +26,13 @@ def register(sub) -> None:
     p.add_argument("--min-dist", type=float, default=1.0, help="metres the last waypoint must be away for angles")
     p.add_argument("--no-baselines", action="store_true", help="leave out constant velocity and straight to target")
     p.add_argument("--no-plots", action="store_true", help="tables only")
+    p.add_argument(
+        "--qualitative",
+        nargs="*",
+        default=None,
+        metavar="SCENARIO",
+        help="scenarios (or All) that get a qualitative figure (default: every labelled one and All; none: no names)",
+    )
     p.add_argument("--batch-size", type=int, default=64, help="samples per forward pass")
     p.add_argument("--seed", type=int, default=0, help="seed to draw the evaluation set with, if it is not stored yet")
     p.set_defaults(func=run)
@@ -51,6 +58,12 @@ def run(args) -> int:
         if not Path(path).is_file():
             print(f"eval: {path}: no such checkpoint", file=sys.stderr)
             return 2
+    from citywalker.dataset.evalset import SCENARIOS
+
+    bad = sorted(set(args.qualitative or []) - {*SCENARIOS, "All"})
+    if bad:
+        print(f"eval: --qualitative: unknown scenario(s) {bad}; known: {[*SCENARIOS, 'All']}", file=sys.stderr)
+        return 2
     run_name = methods[0][0] if methods else "baselines"
     out = args.out or Path("results") / f"{run_name}-{args.split}"
     try:
@@ -66,7 +79,11 @@ def run(args) -> int:
     except (ValueError, OSError) as e:
         print(f"eval: {e}", file=sys.stderr)
         return 2
-    paths = write_report(ev, out, plots=not args.no_plots)
+    try:
+        paths = write_report(ev, out, plots=not args.no_plots, qualitative_for=args.qualitative)
+    except ValueError as e:
+        print(f"eval: {e}", file=sys.stderr)
+        return 2
     head = ev.methods[0]
     mean, every = head.scores.get("Mean"), head.scores["All"]
     maoe = f"{every.maoe:.1f}°" if every.maoe is not None else "n/a"

@@ -180,12 +180,21 @@ def aoe_steps(ev: Evaluation, path: Path) -> Path:
     return _save(fig, path)
 
 
-def write_plots(ev: Evaluation, out: Path, progress: bool = True) -> list[Path]:
-    """All plots into `out`; returns their paths in report order."""
+def write_plots(
+    ev: Evaluation, out: Path, qualitative_for: list[str] | None = None, progress: bool = True
+) -> list[Path]:
+    """All plots into `out`; returns their paths in report order.
+
+    `qualitative_for`: the scenarios (or "All") that get a qualitative figure; None = every labelled one and All.
+    """
     out = Path(out)
     paths = [maoe_bars(ev, out / "maoe_by_scenario.png"), aoe_steps(ev, out / "aoe_per_step.png")]
     unl = set(ev.scenarios.get("unlabelled") or [])
-    for scenario in tqdm([*[s for s in SCENARIOS if s not in unl], "All"], desc="plots", disable=not progress):
+    wanted = [*[s for s in SCENARIOS if s not in unl], "All"] if qualitative_for is None else list(qualitative_for)
+    unknown = sorted(set(wanted) - {*SCENARIOS, "All"})
+    if unknown:
+        raise ValueError(f"qualitative plots: unknown scenario(s) {unknown}; known: {[*SCENARIOS, 'All']}")
+    for scenario in tqdm(wanted, desc="plots", disable=not progress):
         p = qualitative(ev, scenario, out / f"qualitative_{scenario.lower()}.png")
         if p is not None:
             paths.append(p)

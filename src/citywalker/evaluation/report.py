@@ -196,8 +196,16 @@ def markdown(ev: Evaluation, plots: list[str] | None = None) -> str:
     return "\n".join(lines).rstrip() + "\n"
 
 
-def write_report(ev: Evaluation, out: str | Path, plots: bool = True, progress: bool = True) -> dict[str, Path]:
-    """Write metrics.json, metrics.csv, report.md (and the PNG plots) into `out`; returns the paths."""
+def write_report(
+    ev: Evaluation,
+    out: str | Path,
+    plots: bool = True,
+    qualitative_for: list[str] | None = None,
+    progress: bool = True,
+) -> dict[str, Path]:
+    """Write metrics.json, metrics.csv, report.md (and the PNG plots) into `out`; returns the paths.
+
+    `qualitative_for` picks the scenarios with a qualitative figure (None = all labelled ones and All)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     paths = {"json": out / "metrics.json", "csv": out / "metrics.csv", "md": out / "report.md"}
@@ -207,7 +215,7 @@ def write_report(ev: Evaluation, out: str | Path, plots: bool = True, progress: 
     if plots:
         from citywalker.evaluation.plots import write_plots
 
-        for p in write_plots(ev, out, progress=progress):
+        for p in write_plots(ev, out, qualitative_for, progress=progress):
             paths[p.stem] = p
             names.append(p.name)
     atomic_write_text(paths["md"], markdown(ev, names))
