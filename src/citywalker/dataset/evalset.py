@@ -17,6 +17,18 @@ import numpy as np
 from citywalker.atomic import atomic_path
 
 SCENARIOS = ("Turn", "Crossing", "Detour", "Proximity", "Crowd", "Other")
+# the per-sample arrays every EvalSet holds (flags are optional and handled apart)
+SAMPLE_ARRAYS = (
+    "clip_ids",
+    "t",
+    "obs_rows",
+    "future_rows",
+    "obs_times",
+    "coords",
+    "waypoints",
+    "arrival",
+    "step_length",
+)
 
 
 @dataclass
@@ -72,20 +84,7 @@ class EvalSet:
         return np.asarray(steps) * self.step_length[:, None, None]
 
     def save(self, path: str | Path) -> None:
-        arrays = {
-            name: np.asarray(getattr(self, name))
-            for name in (
-                "clip_ids",
-                "t",
-                "obs_rows",
-                "future_rows",
-                "obs_times",
-                "coords",
-                "waypoints",
-                "arrival",
-                "step_length",
-            )
-        }
+        arrays = {name: np.asarray(getattr(self, name)) for name in SAMPLE_ARRAYS}
         arrays["clip_ids"] = arrays["clip_ids"].astype(str)
         if self.flags is not None:
             arrays["flags"] = np.asarray(self.flags, dtype=bool)
@@ -107,20 +106,7 @@ class EvalSet:
         return cls(**kwargs, flag_source=meta.get("flag_source"), info=meta.get("info", {}))
 
     def subset(self, mask: np.ndarray) -> EvalSet:
-        take = {
-            name: np.asarray(getattr(self, name))[mask]
-            for name in (
-                "clip_ids",
-                "t",
-                "obs_rows",
-                "future_rows",
-                "obs_times",
-                "coords",
-                "waypoints",
-                "arrival",
-                "step_length",
-            )
-        }
+        take = {name: np.asarray(getattr(self, name))[mask] for name in SAMPLE_ARRAYS}
         flags = None if self.flags is None else np.asarray(self.flags)[mask]
         return EvalSet(**take, flags=flags, flag_source=self.flag_source, info=dict(self.info))
 
