@@ -97,7 +97,8 @@ def _top_down(ax, ev: Evaluation, i: int, methods: list[MethodResult]) -> None:
         d = (target - centre) / np.linalg.norm(target - centre)
         tip = centre + d * half * 0.95
         ax.annotate("", xy=tip, xytext=centre + d * half * 0.55, arrowprops={"arrowstyle": "->", "color": "goldenrod"})
-        ax.text(*tip, f"target {np.linalg.norm(target):.0f} m", fontsize=7, ha="center", va="bottom")
+        ha = "left" if d[0] < -0.3 else "right" if d[0] > 0.3 else "center"  # keep the label inside the view
+        ax.text(*tip, f"target {np.linalg.norm(target):.0f} m", fontsize=7, ha=ha, va="bottom")
     ax.plot(0, 0, "k^", ms=7)
     ax.set_xlim(centre[0] - half, centre[0] + half)
     ax.set_ylim(centre[1] - half, centre[1] + half)
