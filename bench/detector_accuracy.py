@@ -102,7 +102,24 @@ def record_default(tmp: Path) -> Path | None:
 
     root = tmp / "sim"
     try:
-        rc = main(["sim", "record-expert", "--out", str(root), "--episodes", "2", "--seconds", "40"])
+        rc = main(
+            [
+                "sim",
+                "record-expert",
+                "--out",
+                str(root),
+                "--clips",
+                "3",
+                "--splits",
+                "test=3",
+                "--fps",
+                "2",
+                "--pose-hz",
+                "1",
+                "--seed",
+                "3",
+            ]
+        )
     except SystemExit as e:  # no such command (simulator not built) or bad arguments
         rc = e.code
     except Exception as e:  # the renderer needs EGL
