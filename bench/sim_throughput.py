@@ -1,8 +1,17 @@
 """Simulator throughput (JSON): render fps, crowd step cost, closed-loop steps/s, time to record walking video.
 
-Usage: PYTHONPATH=src python bench/sim_throughput.py [--threads 1] [--record-seconds 60]
-`--threads` sets llvmpipe's rasteriser threads (LP_NUM_THREADS; the goals are stated for one core). The baseline
-measured in the same run is a plain textured city block drawn with no pedestrians, no sky pass and no readback.
+Usage: PYTHONPATH=src python bench/sim_throughput.py [--threads 1] [--record-seconds 60] [--record-threads N]
+`--threads` sets llvmpipe's rasteriser threads (LP_NUM_THREADS; the render goals are stated for one core). The
+baseline measured in the same run is a plain textured city block drawn with no pedestrians, no sky pass and no
+readback.
+
+The recording runs in a child process (llvmpipe reads LP_NUM_THREADS once per process) with `--record-threads`
+rasteriser threads, by default one per core as `citywalker sim record-walks` gets them: one `--record-seconds`
+walking video at 640×360, 30 fps, timed end to end (`record_wall_s`; `record_setup_s` of it builds the city,
+renderer and crowd), with its CPU time over all threads (`record_cpu_s`), the real-time factor (video seconds per
+wall second) and the machine's 1-minute load average before and after. Its same-run baseline
+(`record_baseline_render_fps`) is the same child rendering frames of that city with nothing else running (no
+crowd, annotations or encoding). The 10-minute estimate is setup + the measured wall time per frame × 18000.
 Goals: ≥ 60 fps at 320×240 and ≥ 30 at 640×360; a 10-minute walking video recorded in under 5 minutes.
 """
 
@@ -13,17 +22,64 @@ import json
 import math
 import os
 import platform
+import subprocess
 import sys
 import tempfile
 import time
+
+
+def record_child(seconds: float, frames: int) -> dict:
+    """In the child process: record one walking video, then render `frames` frames of its city alone."""
+    import numpy as np
+
+    from citywalker.sim.camera import camera_pose, intrinsics_of
+    from citywalker.sim.config import CameraConfig, SimConfig
+    from citywalker.sim.recorder import Scene, WalkJob, random_look, record_walks
+
+    load0 = os.getloadavg()[0]
+    with tempfile.TemporaryDirectory() as tmp:
+        job = WalkJob(out=tmp, hours=seconds / 3600, seed=0, clip_minutes=seconds / 60)
+        c0, t0 = time.process_time(), time.perf_counter()
+        (summary,) = record_walks(job, progress=False)
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    load1 = os.getloadavg()[0]
+    cam = CameraConfig(width=job.width, height=job.height, height_m=1.6)
+    rng = np.random.default_rng(0)
+    scene = Scene(SimConfig(seed=summary["city_seed"], camera=cam, look=random_look(rng)))
+    try:
+        k = intrinsics_of(cam)
+        path = scene.planner.path_through(scene.planner.random_walk(rng, next(iter(scene.planner.edges)), 12))
+        poses = [camera_pose(*path.at(0.05 * i), 1.75, path.heading_at(0.05 * i)) for i in range(frames)]
+        scene.renderer.render(poses[0], k, cam.width, cam.height, 0.0)
+        t0 = time.perf_counter()
+        for i, pose in enumerate(poses):
+            scene.renderer.render(pose, k, cam.width, cam.height, i / 30)
+        render_fps = frames / (time.perf_counter() - t0)
+    finally:
+        scene.close()
+    return {
+        "frames": summary["frames"],
+        "wall_s": wall,
+        "setup_s": summary["setup_s"],
+        "cpu_s": cpu,
+        "load": [round(load0, 1), round(load1, 1)],
+        "render_fps": render_fps,
+    }
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--threads", type=int, default=1, help="llvmpipe threads (LP_NUM_THREADS), default 1")
     ap.add_argument("--record-seconds", type=float, default=60.0, help="length of the walking video to record")
+    ap.add_argument(
+        "--record-threads", type=int, default=os.cpu_count(), help="llvmpipe threads while recording (default: cores)"
+    )
     ap.add_argument("--frames", type=int, default=60, help="frames per render measurement")
+    ap.add_argument("--record-child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.record_child:
+        json.dump(record_child(args.record_seconds, 5 * args.frames), sys.stdout)
+        return 0
     os.environ["LP_NUM_THREADS"] = str(args.threads)
 
     import numpy as np
@@ -32,7 +88,6 @@ def main() -> int:
     from citywalker.sim.camera import camera_pose
     from citywalker.sim.config import CameraConfig
     from citywalker.sim.crowd import Crowd
-    from citywalker.sim.recorder import WalkJob, record_walks
 
     out: dict = {"machine": f"{platform.machine()} {os.cpu_count()} cores, llvmpipe threads {args.threads}"}
     env = Env(SimConfig(camera=CameraConfig(width=320, height=240)))
@@ -57,15 +112,16 @@ def main() -> int:
     import moderngl
 
     def baseline(w: int, h: int) -> float:
-        fbo = r._fbo(w, h)
-        fbo.use()
-        r.ctx.enable(moderngl.DEPTH_TEST)
-        t0 = time.perf_counter()
-        for _ in range(args.frames):
-            fbo.clear(0.5, 0.5, 0.5, 1.0)
-            r.static_vao.render(moderngl.TRIANGLES, vertices=min(r.n_static, 30000))
-            r.ctx.finish()
-        return args.frames / (time.perf_counter() - t0)
+        with r.ctx:  # `render` leaves no context current
+            fbo = r._fbo(w, h)
+            fbo.use()
+            r.ctx.enable(moderngl.DEPTH_TEST)
+            t0 = time.perf_counter()
+            for _ in range(args.frames):
+                fbo.clear(0.5, 0.5, 0.5, 1.0)
+                r.static_vao.render(moderngl.TRIANGLES, vertices=min(r.n_static, 30000))
+                r.ctx.finish()
+            return args.frames / (time.perf_counter() - t0)
 
     for w, h in ((320, 240), (640, 360)):
         out[f"render_fps_{w}x{h}"] = round(fps(w, h, True), 1)
@@ -95,18 +151,26 @@ def main() -> int:
     out["closed_loop_steps_per_s_320x240"] = round(n / (time.perf_counter() - t0), 1)
     env.close()
 
-    with tempfile.TemporaryDirectory() as tmp:
-        job = WalkJob(out=tmp, hours=args.record_seconds / 3600, seed=0, clip_minutes=args.record_seconds / 60)
-        t0 = time.perf_counter()
-        record_walks(job, progress=False)
-        dt = time.perf_counter() - t0
+    argv = [sys.executable, __file__, "--record-child", "--record-seconds", str(args.record_seconds)]
+    env_child = {**os.environ, "LP_NUM_THREADS": str(args.record_threads)}
+    child = subprocess.run(argv + ["--frames", str(args.frames)], env=env_child, check=True, capture_output=True)
+    rec = json.loads(child.stdout)
+    dt = rec["wall_s"]
+    per_frame = (dt - rec["setup_s"]) / rec["frames"]
     out["record_walk_seconds"] = args.record_seconds
+    out["record_threads"] = args.record_threads
     out["record_wall_s"] = round(dt, 1)
-    out["record_10min_extrapolated_s"] = round(dt * 600.0 / args.record_seconds, 1)
+    out["record_setup_s"] = round(rec["setup_s"], 1)
+    out["record_cpu_s"] = round(rec["cpu_s"], 1)
+    out["record_ms_per_frame"] = round(1000 * per_frame, 1)
+    out["record_realtime_factor"] = round(args.record_seconds / dt, 2)
+    out["record_load_avg"] = rec["load"]
+    out["record_baseline_render_fps"] = round(rec["render_fps"], 1)
+    out["record_10min_estimate_s"] = round(rec["setup_s"] + per_frame * 600 * 30, 1)
     out["goals"] = {
         "render_fps_320x240>=60": out["render_fps_320x240"] >= 60,
         "render_fps_640x360>=30": out["render_fps_640x360"] >= 30,
-        "record_10min<300s": out["record_10min_extrapolated_s"] < 300,
+        "record_10min<300s": out["record_10min_estimate_s"] < 300,
     }
     assert math.isfinite(dt)
     json.dump(out, sys.stdout, indent=2)

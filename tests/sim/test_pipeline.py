@@ -68,9 +68,9 @@ def test_window_depth_is_metric_depth_where_looked_at(env):
 
 
 def test_culling_back_faces_leaves_the_frame_as_drawn_without_culling(env, monkeypatch):
-    """Two-sided surfaces carry a reversed copy and closed ones hide their back faces, so culling changes at most
-    the odd pixel where a hidden back face tied in depth with the visible surface. The views look along a
-    sidewalk and across crossings at the signals (lamps, housings open below), at eye and robot height."""
+    """Only closed solids are culled and their back faces are hidden, so culling changes at most the odd pixel
+    where a hidden back face tied in depth with the visible surface. The views look along a sidewalk and across
+    crossings at the signals (lamps, housings open below), at eye and robot height."""
     import moderngl
 
     k, c = env.intrinsics, env.cfg.camera
@@ -87,19 +87,17 @@ def test_culling_back_faces_leaves_the_frame_as_drawn_without_culling(env, monke
     differ = [
         int((np.abs(a.astype(int) - b.astype(int)).max(axis=2) > 0).sum()) for a, b in zip(culled, drawn, strict=True)
     ]
-    assert max(differ) <= 10, differ  # one-sided lamps and open boxes would lose 30-170 pixels in these views
+    assert max(differ) <= 10, differ  # culling lamps and open boxes too would lose 30-170 pixels in these views
 
 
-def test_two_sided_triangles_get_a_reversed_copy():
+def test_mesh_marks_two_sided_triangles():
     mb = MeshBuilder()
     mb.quad((0, 0, 0), (1, 0, 0), (1, 0, 1), (0, 0, 1))  # two-sided by default
     mb.two_sided = False
     mb.quad((0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0))
     v = mb.array().reshape(-1, 3, STATIC_FLOATS)
-    assert len(v) == 2 * 2 + 2
-    for t in range(0, 4, 2):  # each triangle then the same corners in the other order
-        assert np.array_equal(v[t + 1], v[t][[1, 0, 2]])
-    area = np.cross(v[4, 1, :3] - v[4, 0, :3], v[4, 2, :3] - v[4, 0, :3])
+    assert mb.two_sided_mask().tolist() == [True, True, False, False] and len(v) == 4
+    area = np.cross(v[2, 1, :3] - v[2, 0, :3], v[2, 2, :3] - v[2, 0, :3])
     assert area[2] > 0  # counter-clockwise seen from above: faces up
 
 

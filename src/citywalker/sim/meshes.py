@@ -23,24 +23,30 @@ BAY_M, FLOOR_M, SHOP_M = 3.0, 3.2, 4.0
 
 
 class MeshBuilder:
-    """Accumulates triangles in the static vertex layout.
+    """Accumulates triangles in the static vertex layout, each marked one- or two-sided.
 
-    Triangles are counter-clockwise seen from the side they face. The renderer culls faces turned away from the
-    camera, so surfaces that may be seen from behind (props with open ends, signal lamps, thin boards) are
-    two-sided: added while `two_sided` is True (the default), each triangle is followed by a copy wound the other
-    way, which is what the rasteriser draws when the original faces away — the same pixels as drawing it
-    without culling. Closed solids seen only from outside (the ground, sidewalks, buildings) are added with
-    `two_sided = False`, and their hidden back faces are never rasterised.
+    Triangles are counter-clockwise seen from the side they face. Closed solids seen only from outside (the
+    ground, sidewalks, buildings) are added with `two_sided = False`: the renderer culls their faces turned away
+    from the camera, which are always hidden. Surfaces that may be seen from behind or from below (props with
+    open ends, signal lamps, thin boards) are added while `two_sided` is True (the default) and drawn without
+    culling.
     """
 
     def __init__(self) -> None:
         self.chunks: list[np.ndarray] = []
+        self.sides: list[bool] = []  # two-sided, per chunk
         self.two_sided = True
 
     def array(self) -> np.ndarray:
         if not self.chunks:
             return np.zeros((0, STATIC_FLOATS), np.float32)
         return np.concatenate(self.chunks).astype(np.float32)
+
+    def two_sided_mask(self) -> np.ndarray:
+        """(T,) bool per triangle of `array()`: True where the triangle is two-sided."""
+        if not self.chunks:
+            return np.zeros(0, bool)
+        return np.concatenate([np.full(len(c) // 3, s) for c, s in zip(self.chunks, self.sides, strict=True)])
 
     def tris(
         self,
@@ -58,10 +64,8 @@ class MeshBuilder:
         v[:, 8] = LAYER[layer]
         v[:, 9:12] = np.broadcast_to(np.asarray(tint, dtype=np.float64).reshape(-1, 3), (n, 3))
         v[:, 12], v[:, 13] = signal, lamp
-        if self.two_sided:  # each triangle (a, b, c) then (b, a, c): see the class docstring
-            tri = v.reshape(-1, 3, STATIC_FLOATS)
-            v = np.stack([tri, tri[:, [1, 0, 2]]], axis=1).reshape(-1, STATIC_FLOATS)
         self.chunks.append(v)
+        self.sides.append(self.two_sided)
 
     def quad(self, p0, p1, p2, p3, uv=((0, 0), (1, 0), (1, 1), (0, 1)), layer="plain", tint=(1, 1, 1), **kw) -> None:
         """A planar quad p0→p1→p2→p3 counter-clockwise seen from the side its normal points to."""
@@ -241,6 +245,12 @@ def prop_mesh(mb: MeshBuilder, p: Prop, z: float, rng: np.random.Generator) -> N
 
 def city_mesh(world: World) -> np.ndarray:
     """Every static surface of `world` in the static vertex layout (N, STATIC_FLOATS) float32."""
+    return city_geometry(world).array()
+
+
+def city_geometry(world: World) -> MeshBuilder:
+    """Every static surface of `world`: `.array()` the vertices, `.two_sided_mask()` which triangles are two-sided
+    (see `MeshBuilder`)."""
     mb = MeshBuilder()
     mb.two_sided = False  # the ground, sidewalks, curbs, lawns and buildings: closed, seen from outside
     rng = np.random.default_rng(np.random.SeedSequence([world.seed, 0x3E5]))
@@ -290,7 +300,7 @@ def city_mesh(world: World) -> np.ndarray:
         prop_mesh(mb, p, z, rng)
     for si, s in enumerate(world.signals):
         _signal_mesh(mb, si, s)
-    return mb.array()
+    return mb
 
 
 def _road_markings(mb: MeshBuilder, world: World) -> None:

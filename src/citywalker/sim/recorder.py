@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from dataclasses import dataclass, field
 from pathlib import Path as FsPath
 from typing import Any
@@ -179,7 +180,11 @@ def record_walks(job: WalkJob, progress: bool = True) -> list[dict[str, Any]]:
 
 
 def record_walk_video(job: WalkJob, spec: dict[str, Any], progress: bool = True) -> dict[str, Any]:
-    """One walking (or driving) video with its ground truth and annotations (see the module docstring)."""
+    """One walking (or driving) video with its ground truth and annotations (see the module docstring).
+
+    The summary adds `setup_s` (city, renderer, crowd and walker built) and `wall_s` (everything) in seconds.
+    """
+    started = time.perf_counter()
     out = FsPath(job.out)
     stem = spec["stem"]
     rng = np.random.default_rng(np.random.SeedSequence(spec["seed"]))
@@ -219,6 +224,7 @@ def record_walk_video(job: WalkJob, spec: dict[str, Any], progress: bool = True)
     poses: list[np.ndarray] = []
     video = out / "videos" / f"{stem}.mp4"
     clock = CrowdClock(scene, rng, follower if spec["kind"] == "walk" else None)
+    setup_s = time.perf_counter() - started
 
     def views():
         last_xy = None
@@ -250,7 +256,8 @@ def record_walk_video(job: WalkJob, spec: dict[str, Any], progress: bool = True)
             atomic_write_json(out / "meta" / f"{stem}.json", meta)
     finally:
         scene.close()
-    return {**spec, "frames": n_frames, **meta}
+    wall_s = round(time.perf_counter() - started, 3)
+    return {**spec, "frames": n_frames, **meta, "setup_s": round(setup_s, 3), "wall_s": wall_s}
 
 
 # ------------------------------------------------------------------------------------------------ expert

@@ -1,10 +1,11 @@
 """Offscreen OpenGL rendering of a `World` with moderngl: EGL (Mesa llvmpipe on a CPU, or a GPU driver).
 
-One draw call for the static city (a texture array, per-vertex tint, signal lamps lit from a per-frame state
-array), one instanced call for pedestrians (animated in the vertex shader), then the sky on the far plane where
-nothing else was drawn (the depth test skips its shader elsewhere). Sun and ambient
-light come from the time of day; exponential fog blends into the horizon colour. No anisotropic filtering (ten
-times slower on llvmpipe for little gain at these sizes).
+The static city is one indexed mesh (a texture array, per-vertex tint, signal lamps lit from a per-frame state
+array) drawn chunk by chunk inside the view: closed solids with their back faces culled, then the two-sided
+surfaces (`meshes.MeshBuilder`). One instanced call draws the pedestrians (animated in the vertex shader); the
+sky comes last, on the far plane, so its shader runs only where nothing else was drawn. Sun and ambient light
+come from the time of day; exponential fog blends into the horizon colour. No anisotropic filtering (ten times
+slower on llvmpipe for little gain at these sizes).
 
 `render` returns RGB uint8 (H, W, 3), top row first, drawn with exactly the projection of
 `citywalker.sim.camera.project`; `depth` returns the metric depth of the last frame, for visibility tests.
@@ -23,7 +24,7 @@ import numpy as np
 from citywalker.dataset.format import Intrinsics
 from citywalker.sim.camera import FAR_M, NEAR_M, depth_from_buffer, gl_projection, world_to_camera
 from citywalker.sim.config import LookConfig
-from citywalker.sim.meshes import PED_FLOATS, STATIC_FLOATS, city_mesh, pedestrian_mesh
+from citywalker.sim.meshes import PED_FLOATS, STATIC_FLOATS, city_geometry, pedestrian_mesh
 from citywalker.sim.world import World
 
 MAX_SIGNALS = 1024
@@ -247,9 +248,10 @@ class Renderer:
         self.static_prog = ctx.program(vertex_shader=_STATIC_VS, fragment_shader=_STATIC_FS)
         self.ped_prog = ctx.program(vertex_shader=_PED_VS, fragment_shader=_PED_FS)
         self.sky_prog = ctx.program(vertex_shader=_SKY_VS, fragment_shader=_SKY_FS)
-        verts = city_mesh(world)
+        mesh = city_geometry(world)
+        verts = mesh.array()
         assert verts.shape[1] == STATIC_FLOATS
-        verts = self._chunk(verts)
+        verts = self._chunk(verts, mesh.two_sided_mask())
         # shared vertices are shaded once (llvmpipe runs vertex shaders on one thread; this halves the work)
         uniq, index = np.unique(verts, axis=0, return_inverse=True)
         self.n_static = len(verts)
@@ -301,11 +303,13 @@ class Renderer:
         self._gl_flush = _gl_flush(ctx)
         self._set_lighting()
 
-    def _chunk(self, verts: np.ndarray) -> np.ndarray:
-        """Sort triangles into CHUNK_M square tiles so `render` can skip tiles outside the view frustum.
+    def _chunk(self, verts: np.ndarray, two_sided: np.ndarray) -> np.ndarray:
+        """Sort triangles into CHUNK_M square tiles so `render` can skip tiles outside the view frustum, one-sided
+        triangles (drawn with back faces culled) before two-sided ones, each in their original order.
 
-        Triangles larger than a tile (the ground) go to an always-drawn chunk. Sets self._runs: per chunk
-        (first vertex, vertex count) and self._boxes (C, 2, 3) AABB min/max corners.
+        Triangles larger than a tile (the ground) go to always-drawn chunks. Sets self._runs: per chunk (first
+        vertex, vertex count), self._run_two_sided and self._run_always (C,) bool, and self._boxes (C, 2, 3) AABB
+        min/max corners.
         """
         tri = verts.reshape(-1, 3, STATIC_FLOATS)
         pts = tri[:, :, :3]
@@ -313,18 +317,22 @@ class Renderer:
         big = ((hi - lo)[:, :2] > CHUNK_M).any(axis=1)
         cell = np.floor(pts.mean(axis=1)[:, :2] / CHUNK_M).astype(np.int64)
         cell -= cell.min(axis=0)
-        key = np.where(big, -1, cell[:, 0] * 100000 + cell[:, 1])
+        key = np.where(big, -1, cell[:, 0] * 100000 + cell[:, 1]) + 1  # 0: always drawn
+        key += np.asarray(two_sided, dtype=np.int64) * 10**12
         order = np.argsort(key, kind="stable")
         tri, key, lo, hi = tri[order], key[order], lo[order], hi[order]
         uniq, first, counts = np.unique(key, return_index=True, return_counts=True)
-        self._always = (int(first[0]) * 3, int(counts[0]) * 3) if uniq[0] == -1 else None
-        sel = uniq != -1
-        self._runs = np.stack([first[sel] * 3, counts[sel] * 3], axis=1)
-        self._boxes = np.stack([np.minimum.reduceat(lo, first)[sel], np.maximum.reduceat(hi, first)[sel]], axis=1)
+        self._runs = np.stack([first * 3, counts * 3], axis=1)
+        self._run_two_sided = uniq >= 10**12
+        self._run_always = uniq % 10**12 == 0
+        self._boxes = np.stack([np.minimum.reduceat(lo, first), np.maximum.reduceat(hi, first)], axis=1)
         return np.ascontiguousarray(tri.reshape(-1, STATIC_FLOATS))
 
-    def _visible_runs(self, pose: np.ndarray, k: Intrinsics, width: int, height: int) -> list[tuple[int, int]]:
-        """(first, count) vertex runs of the chunks that may be seen; adjacent chunks are merged."""
+    def _visible_runs(
+        self, pose: np.ndarray, k: Intrinsics, width: int, height: int
+    ) -> tuple[list[tuple[int, int]], list[tuple[int, int]]]:
+        """(first, count) vertex runs of the chunks that may be seen, one-sided and two-sided; adjacent chunks are
+        merged."""
         b = self._boxes
         corners = np.stack(
             [np.stack([b[:, i >> 2 & 1, 0], b[:, i >> 1 & 1, 1], b[:, i & 1, 2]], axis=1) for i in range(8)], axis=1
@@ -342,13 +350,16 @@ class Renderer:
         c = pose[:3, 3]
         dist = np.linalg.norm(np.maximum(np.maximum(b[:, 0] - c, c - b[:, 1]), 0.0), axis=1)
         out |= dist > self._draw_distance
-        runs: list[tuple[int, int]] = [self._always] if self._always else []
-        for first, count in self._runs[~out]:
-            if len(runs) > (1 if self._always else 0) and runs[-1][0] + runs[-1][1] == first:
-                runs[-1] = (runs[-1][0], runs[-1][1] + int(count))
+        out &= ~self._run_always
+        groups: tuple[list[tuple[int, int]], list[tuple[int, int]]] = ([], [])
+        for j in np.nonzero(~out)[0]:
+            runs = groups[int(self._run_two_sided[j])]
+            first, count = int(self._runs[j, 0]), int(self._runs[j, 1])
+            if runs and runs[-1][0] + runs[-1][1] == first:
+                runs[-1] = (runs[-1][0], runs[-1][1] + count)
             else:
-                runs.append((int(first), int(count)))
-        return runs
+                runs.append((first, count))
+        return groups
 
     def _set_lighting(self) -> None:
         L = self.light
@@ -405,8 +416,9 @@ class Renderer:
     ) -> None:
         """Start drawing a frame (the arguments of `render`) and return without waiting for its pixels.
 
-        The rasteriser works on it in its own threads while the caller does something else (the next simulation
-        step, the annotations of the previous frame); `read` then waits for the pixels.
+        This thread shades the vertices and bins the triangles; a glFlush then hands the frame to llvmpipe's
+        rasteriser threads, which fill it while the caller does something else (the next simulation step, the
+        annotations of the previous frame); `read` waits for the pixels.
         """
         with self.ctx:  # make this context current: another renderer in the process may have switched it
             self._draw(pose, k, width, height, t, pedestrians)
@@ -435,13 +447,15 @@ class Renderer:
         self.static_prog["u_states"].write(states.tobytes())
         self.tex.use(0)
         self.static_prog["u_tex"].value = 0
-        # faces turned away are hidden (closed solids) or have a copy wound the other way (two-sided surfaces,
-        # see meshes.MeshBuilder): culling them spares the rasteriser about a third of its work
+        # closed solids with their back faces (always hidden) culled: a third less to rasterise; then the rest
+        one_sided, two_sided = self._visible_runs(pose, k, width, height)
         ctx.enable(moderngl.CULL_FACE)
         ctx.front_face, ctx.cull_face = "ccw", "back"
-        for first, count in self._visible_runs(pose, k, width, height):
+        for first, count in one_sided:
             self.static_vao.render(moderngl.TRIANGLES, vertices=count, first=first)
         ctx.disable(moderngl.CULL_FACE)
+        for first, count in two_sided:
+            self.static_vao.render(moderngl.TRIANGLES, vertices=count, first=first)
         if pedestrians is not None and len(pedestrians.heading):
             inst = pedestrians.packed()
             # draw only people in front of the camera and within the fog's reach

@@ -42,7 +42,7 @@ class VideoWriter:
         self.stream.time_base = self.time_base
         self.stream.codec_context.time_base = self.time_base
         self.stream.options = {"crf": str(crf), "preset": preset, "g": str(2 * fps)}
-        self.stream.codec_context.thread_count = 2
+        self.stream.codec_context.thread_count = 1  # on its own thread already; x264's threads cost more CPU
         self.frames = 0
         self._av = av
         self._queue: queue.Queue[np.ndarray | None] = queue.Queue(maxsize=QUEUE_FRAMES)
