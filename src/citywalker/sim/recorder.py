@@ -404,7 +404,7 @@ def _record_expert_clip(
             frame_poses.append(pose)
             yield View(t, pose, people, pose_row, np.array(follower.pos, dtype=np.float64))
             i += 1
-            if (follower.done and i % every == 1) or t > timeout:
+            if (follower.done and (i - 1) % every == 0) or t > timeout:  # end on a pose row
                 return
 
     with open_video(writer.root / video_rel, job.width, job.height, job.fps) as vw:
