@@ -205,8 +205,8 @@ class Crowd:
             self.sim.set_agent_velocity(agent, (vx, vy))
             self.sim.set_agent_pref_velocity(agent, (vx, vy))
         before = self.positions()
-        for w in self.walkers:
-            self._steer(w, t, rng)
+        for w, pos in zip(self.walkers, before, strict=True):
+            self._steer(w, pos, t, rng)
         self.sim.do_step()
         after = self.positions()
         if len(after):
@@ -221,11 +221,11 @@ class Crowd:
         for agent, (x, y, _, _) in self.external.items():
             self.sim.set_agent_position(agent, (x, y))
 
-    def _steer(self, w: Walker, t: float, rng: np.random.Generator) -> None:
-        pos = self.position(w)
+    def _steer(self, w: Walker, pos: np.ndarray, t: float, rng: np.random.Generator) -> None:
+        """Set w's preferred velocity towards its carrot; `pos` (2,) is its current position."""
         w.s = w.path.project(pos, w.s, window=4.0)
         if w.path.length - w.s < 15.0:
-            self._extend(w, rng)
+            self._extend(w, pos, rng)
         w.waiting = False
         for s_in, s_out, ci in w.path.crossings:
             if -0.3 < s_in - w.s < 1.2:  # at the curb
@@ -248,11 +248,11 @@ class Crowd:
         v = d / n * w.speed if n > 1e-6 else np.zeros(2)
         self.sim.set_agent_pref_velocity(w.agent, (float(v[0]), float(v[1])))
 
-    def _extend(self, w: Walker, rng: np.random.Generator) -> None:
+    def _extend(self, w: Walker, pos: np.ndarray, rng: np.random.Generator) -> None:
         """Replace a walker's path by the rest of it plus a fresh random walk (keeps arc lengths local)."""
         nodes = self.planner.random_walk(rng, w.nodes[-2], 10, first=w.nodes[-1])
         w.nodes = nodes
-        w.path = self._path(self.position(w), nodes[1:])
+        w.path = self._path(pos.copy(), nodes[1:])
         w.s = 0.0
 
     def _push_out_of_lots(self, pos: np.ndarray) -> np.ndarray:

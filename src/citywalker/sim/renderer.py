@@ -308,8 +308,8 @@ class Renderer:
         triangles (drawn with back faces culled) before two-sided ones, each in their original order.
 
         Triangles larger than a tile (the ground) go to always-drawn chunks. Sets self._runs: per chunk (first
-        vertex, vertex count), self._run_two_sided and self._run_always (C,) bool, and self._boxes (C, 2, 3) AABB
-        min/max corners.
+        vertex, vertex count), self._run_two_sided and self._run_always (C,) bool, self._boxes (C, 2, 3) AABB
+        min/max corners and self._corners (C, 8, 3) their eight corners.
         """
         tri = verts.reshape(-1, 3, STATIC_FLOATS)
         pts = tri[:, :, :3]
@@ -325,7 +325,10 @@ class Renderer:
         self._runs = np.stack([first * 3, counts * 3], axis=1)
         self._run_two_sided = uniq >= 10**12
         self._run_always = uniq % 10**12 == 0
-        self._boxes = np.stack([np.minimum.reduceat(lo, first), np.maximum.reduceat(hi, first)], axis=1)
+        self._boxes = b = np.stack([np.minimum.reduceat(lo, first), np.maximum.reduceat(hi, first)], axis=1)
+        self._corners = np.stack(
+            [np.stack([b[:, i >> 2 & 1, 0], b[:, i >> 1 & 1, 1], b[:, i & 1, 2]], axis=1) for i in range(8)], axis=1
+        )  # (C, 8, 3) box corners
         return np.ascontiguousarray(tri.reshape(-1, STATIC_FLOATS))
 
     def _visible_runs(
@@ -334,11 +337,8 @@ class Renderer:
         """(first, count) vertex runs of the chunks that may be seen, one-sided and two-sided; adjacent chunks are
         merged."""
         b = self._boxes
-        corners = np.stack(
-            [np.stack([b[:, i >> 2 & 1, 0], b[:, i >> 1 & 1, 1], b[:, i & 1, 2]], axis=1) for i in range(8)], axis=1
-        )
         w2c = world_to_camera(pose)
-        pc = corners @ w2c[:3, :3].T + w2c[:3, 3]
+        pc = self._corners @ w2c[:3, :3].T + w2c[:3, 3]
         x, y, z = pc[..., 0], pc[..., 1], pc[..., 2]
         out = (
             (z < NEAR_M).all(axis=1)
