@@ -184,6 +184,25 @@ def _gl_flush(ctx):
         return None
 
 
+PERSON_SPHERE = (0.9, 1.25)  # centre height and radius (metres, times the height scale) holding a walking person
+
+
+def _spheres_in_view(feet: np.ndarray, scale: np.ndarray, pose: np.ndarray, k: Intrinsics, width: int, height: int):
+    """(N,) bool: people (feet (N, 3) world metres, height scale (N,)) whose bounding sphere is not wholly outside
+    one of the view frustum's side planes or behind the near plane."""
+    centre = np.asarray(feet, dtype=np.float64).copy()
+    centre[:, 2] += PERSON_SPHERE[0] * scale
+    radius = PERSON_SPHERE[1] * np.asarray(scale, dtype=np.float64)
+    w2c = world_to_camera(pose)
+    pc = centre @ w2c[:3, :3].T + w2c[:3, 3]
+    x, y, z = pc[:, 0], pc[:, 1], pc[:, 2]
+    inside = z > NEAR_M - radius
+    for u, lo, hi, f in ((x, -k.cx, width - k.cx, k.fx), (y, -k.cy, height - k.cy, k.fy)):
+        for edge, sign in ((hi / f, 1.0), (-lo / f, -1.0)):  # sign * u <= edge * z inside the plane
+            inside &= (sign * u - edge * z) / math.sqrt(1.0 + edge * edge) <= radius
+    return inside
+
+
 @dataclass
 class Lighting:
     """Sun and sky for a time of day (hours of local solar time)."""
@@ -277,7 +296,9 @@ class Renderer:
         )
         ped = pedestrian_mesh()
         assert ped.shape[1] == PED_FLOATS
-        self.ped_vbo = ctx.buffer(ped.tobytes())
+        ped_uniq, ped_index = np.unique(ped, axis=0, return_inverse=True)  # a box corner is shaded once per face
+        self.ped_vbo = ctx.buffer(np.ascontiguousarray(ped_uniq, dtype=np.float32).tobytes())
+        self.ped_ibo = ctx.buffer(ped_index.reshape(-1).astype(np.uint32).tobytes())
         self.max_peds = max_pedestrians
         self.inst_vbo = ctx.buffer(reserve=max_pedestrians * PED_INSTANCE_FLOATS * 4, dynamic=True)
         self.ped_vao = ctx.vertex_array(
@@ -286,6 +307,8 @@ class Renderer:
                 (self.ped_vbo, "3f 3f 4x 1f 1f 1f", "in_pos", "in_nrm", "in_pivot", "in_swing", "in_slot"),
                 (self.inst_vbo, "4f 3f 3f 3f 3f/i", "i_pose", "i_gait", "i_shirt", "i_pants", "i_skin"),
             ],
+            index_buffer=self.ped_ibo,
+            index_element_size=4,
         )
         self.sky_vbo = ctx.buffer(np.array([-1, -1, 3, -1, -1, 3], np.float32).tobytes())
         self.sky_vao = ctx.vertex_array(self.sky_prog, [(self.sky_vbo, "2f", "in_xy")])
@@ -458,10 +481,12 @@ class Renderer:
             self.static_vao.render(moderngl.TRIANGLES, vertices=count, first=first)
         if pedestrians is not None and len(pedestrians.heading):
             inst = pedestrians.packed()
-            # draw only people in front of the camera and within the fog's reach
+            # draw only people in front of the camera and within the fog's reach, and of those, the ones whose
+            # bounding sphere reaches into the view (the others would not colour a pixel)
             rel = inst[:, :3] - pose[:3, 3]
             fwd = rel @ pose[:3, 2]
             keep = (fwd > -1.0) & (np.linalg.norm(rel[:, :2], axis=1) < 150.0)
+            keep &= _spheres_in_view(inst[:, :3], inst[:, 6], pose, k, width, height)
             inst = inst[keep][: self.max_peds]
             if len(inst):
                 self.inst_vbo.write(np.ascontiguousarray(inst).tobytes())
