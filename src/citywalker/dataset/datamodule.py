@@ -8,8 +8,9 @@ Items are dicts of tensors (agent frame x right / y forward, step units):
 - `step_length` () metres (or VO units) per step, to turn step units into metres;
 - stored (evaluation) items also carry `index` () int64, the sample's position in its EvalSet.
 
-Training items draw target, arrival and input noise anew at every access from torch's random generator (seeded
-per worker and epoch by PyTorch / `lightning.seed_everything`); evaluation items are the stored `eval/<split>.npz`.
+Training items draw target, arrival, input noise and the heading augmentation (`SampleConfig.heading_aug_prob`)
+anew at every access from torch's random generator (seeded per worker and epoch by PyTorch /
+`lightning.seed_everything`); evaluation items are the stored `eval/<split>.npz`.
 """
 
 from __future__ import annotations
@@ -112,7 +113,7 @@ class SampleDataset(TorchDataset):
             }
         else:
             seed = int(torch.randint(0, 2**62, (1,)).item())
-            s = self.samples.draw(i, np.random.default_rng(seed))
+            s = self.samples.draw(i, np.random.default_rng(seed), augment=True)
             clip, obs_rows, fut_rows = s.clip_id, s.obs_rows, s.future_rows
             item = {
                 "coords": torch.from_numpy(s.coords),

@@ -23,6 +23,13 @@ Targets and arrival (the reference's sampling, ranges inclusive, in label steps 
 Gaussian noise σ = `noise_std` (step units) is added to the 4 past positions t−4..t−1 (not to the current
 position, which stays (0, 0), nor to the target).
 
+Heading augmentation (training draws only, `augment=True`; off by default): with probability
+`heading_aug_prob` the target and the 5 future waypoints are rotated together about the current position by
+δ ~ U(−`heading_aug_deg`, +`heading_aug_deg`), the history kept. Why: expert runs never leave their path, so in
+their agent frame the path is almost always straight ahead and a policy can ignore its target; a robot in closed
+loop drifts off its heading and must turn back towards the target. The rotated samples teach that the future
+follows the target.
+
 History from GPS (`history_source="gps"`, expert clips with `gps/<clip>.csv`): the past positions come from
 the fixes (linear between the two fixes around a grid time, never across a gap of more than two periods),
 while the target and the waypoints come from the poses. The fixes (local metres through the dataset's
@@ -73,6 +80,9 @@ class SampleConfig:
             windows without room for `target_steps[1]` (`skip`).
         noise_std: σ of the Gaussian noise on the past positions t−4..t−1, step units (training only; eval sets
             draw it once).
+        heading_aug_prob: share of training draws whose target and future waypoints are rotated about the current
+            position (see the module docstring); 0 = off. Evaluation sets are never augmented.
+        heading_aug_deg: largest rotation of the heading augmentation, degrees.
         history_source: past positions from the poses or from the clip's GPS fixes.
         gps_heading: heading of a GPS history: the poses' heading at t or the direction of the last two fixes.
         min_step_length: segments whose mean step is not above this (standing still) give no samples.
@@ -88,6 +98,8 @@ class SampleConfig:
     target_steps: tuple[int, int] = (11, 50)
     target_beyond_end: Literal["truncate", "skip"] = "truncate"
     noise_std: float = 0.1
+    heading_aug_prob: float = 0.0
+    heading_aug_deg: float = 25.0
     history_source: Literal["poses", "gps"] = "poses"
     gps_heading: Literal["poses", "fixes"] = "poses"
     min_step_length: float = 1e-6
@@ -111,6 +123,11 @@ class SampleConfig:
             )
         if self.noise_std < 0:
             raise ValueError(f"noise_std must be ≥ 0, got {self.noise_std}")
+        if not 0 <= self.heading_aug_prob <= 1 or not 0 <= self.heading_aug_deg <= 180:
+            raise ValueError(
+                f"need heading_aug_prob in [0, 1] and heading_aug_deg in [0, 180], got {self.heading_aug_prob}, "
+                f"{self.heading_aug_deg}"
+            )
 
     def __post_init__(self) -> None:
         self.arrived_steps = tuple(self.arrived_steps)  # type: ignore[assignment]
@@ -351,14 +368,18 @@ class SampleIndex:
         windows = np.asarray(wins, dtype=np.int64).reshape(-1, 2)
         return cls(tracks, windows, config, dict(info or {}))
 
-    def draw(self, i: int, rng: np.random.Generator, noise: bool = True) -> Sample:
-        """Draw sample i: target offset, arrival and (if `noise`) input noise from `rng`."""
+    def draw(self, i: int, rng: np.random.Generator, noise: bool = True, augment: bool = False) -> Sample:
+        """Draw sample i: target offset, arrival, (if `noise`) input noise and (if `augment`) the heading
+        augmentation from `rng`."""
         ti, j = (int(v) for v in self.windows[i])
-        return draw_sample(self.tracks[ti], j, rng, self.config, noise)
+        return draw_sample(self.tracks[ti], j, rng, self.config, noise, augment)
 
 
-def draw_sample(tr: Track, j: int, rng: np.random.Generator, config: SampleConfig, noise: bool = True) -> Sample:
-    """The sample at step j of a track. Random draws, in order: arrived?, target offset, 4×2 noise values."""
+def draw_sample(
+    tr: Track, j: int, rng: np.random.Generator, config: SampleConfig, noise: bool = True, augment: bool = False
+) -> Sample:
+    """The sample at step j of a track. Random draws, in order: arrived?, target offset, 4×2 noise values, then
+    (only with `augment` and `heading_aug_prob` > 0) augmented?, δ."""
     arrived = bool(rng.random() < config.arrived_prob)
     lo, hi = config.arrived_steps if arrived else config.target_steps
     hi = min(hi, len(tr) - 1 - j)
@@ -369,6 +390,10 @@ def draw_sample(tr: Track, j: int, rng: np.random.Generator, config: SampleConfi
         past[:-1] += rng.normal(0.0, config.noise_std, size=(CONTEXT - 1, 2))
     target = to_agent_frame(tr.xy[j + k], tr.xy[j], tr.heading[j]) / s
     future = to_agent_frame(tr.xy[j + 1 : j + 1 + HORIZON], tr.xy[j], tr.heading[j]) / s
+    if augment and config.heading_aug_prob > 0 and rng.random() < config.heading_aug_prob:
+        d = math.radians(rng.uniform(-config.heading_aug_deg, config.heading_aug_deg))
+        rot = np.array([[math.cos(d), math.sin(d)], [-math.sin(d), math.cos(d)]])  # turns by d towards +x
+        target, future = target @ rot.T, future @ rot.T
     return Sample(
         clip_id=tr.clip_id,
         t=float(tr.t[j]),
