@@ -33,7 +33,6 @@ def closed_loop_config(ctx: Context):
         gps_noise=tuple(c.gps_sigma_m),
         city_seed=c.city_seed,
         step_length=c.step_length_m,
-        max_v=c.step_length_m,
         plan_hz=c.plan_hz,
     )
 

@@ -51,15 +51,16 @@ def label_videos(ctx: Context) -> dict[str, Any]:
     quality = label_quality(ctx)
     atomic_write_json(ctx.layout.root / "label-quality.json", quality)
     thin = thin_to_label_rate(ctx.layout.web, ctx.layout.web_labels, ctx.plan.label.label_rate_hz)
-    pooled = quality["pooled"]
+    pooled = quality["pooled"]["all"]
     return {
         "clips_ok": job.ok + job.skipped - job.failed_earlier,
         "clips_failed": job.failed + job.failed_earlier,
         "realtime_factor": round(job.realtime_factor, 2),
         "label_quality": pooled,
         "label_rate_rows": thin,
-        "line": f"{job.line()}; label ATE {pooled['ate_rmse_m']:.3f} m RMSE ({pooled['ate_percent']:.2f} % of "
-        f"{pooled['path_length_m']:.0f} m), {pooled['tracked_pct']:.0f} % of frames tracked",
+        "line": f"{job.line()}; label ATE {pooled['ate_percent']:.2f} % of the path on average over clips (median "
+        f"{pooled['ate_percent_median']:.2f} %, {pooled['ate_rmse_m']:.2f} m RMSE); {pooled['tracked_pct']:.0f} % of "
+        "frames tracked",
     }
 
 
@@ -117,7 +118,10 @@ def clip_quality(est_segments: list, gt, frames_expected: int) -> dict[str, Any]
 
 
 def label_quality(ctx: Context) -> dict[str, Any]:
-    """Per-clip and pooled quality of the VO labels against the recorded ground truth (metres)."""
+    """Per-clip quality of the VO labels against the recorded ground truth (metres), and its means over all clips
+    and over the walking and the driving ones."""
+    import json
+
     from citywalker.dataset.format import Dataset
     from citywalker.trajectory import read_tum
 
@@ -125,41 +129,37 @@ def label_quality(ctx: Context) -> dict[str, Any]:
     clips: dict[str, Any] = {}
     for rec in sorted(ds.records(status=None), key=lambda r: r.id):
         stem = Path(rec.source).stem
-        gt_path = ctx.layout.walks / "gt" / f"{stem}.tum"
-        entry: dict[str, Any] = {"video": stem, "status": rec.status}
+        kind = json.loads((ctx.layout.walks / "meta" / f"{stem}.json").read_text()).get("kind", "walk")
+        entry: dict[str, Any] = {"video": stem, "kind": kind, "status": rec.status}
         expected = int(math.floor((rec.t_end - rec.t_start) * ctx.plan.label.pose_rate_hz)) + 1
         if rec.status != "ok":
             clips[rec.id] = {**entry, "error": rec.error, "tracked_pct": 0.0}
             continue
-        gt = read_tum(gt_path)
+        gt = read_tum(ctx.layout.walks / "gt" / f"{stem}.tum")
         clips[rec.id] = {**entry, **clip_quality(ds.segment_trajectories(rec.id), gt, expected)}
-    return {"clips": clips, "pooled": pooled_quality(clips)}
+    groups = {"all": list(clips.values())}
+    for kind in ("walk", "drive"):
+        groups[kind] = [c for c in clips.values() if c["kind"] == kind]
+    return {"clips": clips, "pooled": {k: pooled_quality(v) for k, v in groups.items() if v}}
 
 
-def pooled_quality(clips: dict[str, Any]) -> dict[str, Any]:
-    scored = [c for c in clips.values() if c.get("scored_rows")]
-    rows = sum(c["scored_rows"] for c in scored)
-    if not rows:
-        return {
-            "clips": len(clips),
-            "ate_rmse_m": float("nan"),
-            "ate_percent": float("nan"),
-            "path_length_m": 0.0,
-            "tracked_pct": 0.0,
-        }
-    length = sum(c["path_length_m"] for c in scored)
-    ate = math.sqrt(sum(c["ate_rmse_m"] ** 2 * c["scored_rows"] for c in scored) / rows)
-    w = np.array([c["scored_rows"] for c in scored], dtype=float)
-    return {
+MEANS = ("ate_rmse_m", "ate_percent", "rpe_trans_percent", "rpe_rot_deg_per_frame")
+
+
+def pooled_quality(clips: list[dict[str, Any]]) -> dict[str, Any]:
+    """Means over clips (each clip's ATE is relative to its own path, so metres are not pooled across clips) and
+    the median ATE %; clips that failed or could not be scored count as 0 % tracked."""
+    scored = [c for c in clips if c.get("scored_rows")]
+    out: dict[str, Any] = {
         "clips": len(clips),
         "scored_clips": len(scored),
-        "path_length_m": length,
-        "ate_rmse_m": ate,
-        "ate_percent": 100.0 * ate / length,
-        "rpe_trans_percent": float(np.average([c["rpe_trans_percent"] for c in scored], weights=w)),
-        "rpe_rot_deg_per_frame": float(np.average([c["rpe_rot_deg_per_frame"] for c in scored], weights=w)),
-        "tracked_pct": float(np.mean([c.get("tracked_pct", 0.0) for c in clips.values()])),
+        "path_length_m": float(sum(c["path_length_m"] for c in scored)),
+        "tracked_pct": float(np.mean([c.get("tracked_pct", 0.0) for c in clips])) if clips else 0.0,
     }
+    for k in MEANS:
+        out[k] = float(np.mean([c[k] for c in scored])) if scored else float("nan")
+    out["ate_percent_median"] = float(np.median([c["ate_percent"] for c in scored])) if scored else float("nan")
+    return out
 
 
 # ---------------------------------------------------------------------------------------------- thinning
@@ -187,7 +187,8 @@ def thin_to_label_rate(src: Path, dst: Path, rate_hz: float, tolerance: float = 
     kept = 0
     for rec in sorted(ds.records(status="ok"), key=lambda r: r.id):
         if out.is_done(rec.id):
-            kept += rec.counts.get("label_rate_rows", 0)
+            done = out.record(rec.id)
+            kept += done.counts.get("label_rate_rows", 0) if done is not None else 0
             continue
         traj = ds.poses(rec.id)
         rows, segs, start = [], [], 0

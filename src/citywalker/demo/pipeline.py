@@ -9,14 +9,13 @@ from citywalker.demo.plan import DemoPlan, Layout, load_or_save_plan
 from citywalker.demo.runner import Context, Stage, run_stages
 
 STAGES = [
-    Stage("record-walks", "record synthetic web videos", record.record_walks, record.record_walks_commands),
-    Stage("label", "label the videos with VO and score the labels", label.label_videos, label.label_commands),
     Stage(
-        "record-expert",
-        "record expert runs, test set and scenario flags",
-        record.record_expert,
-        record.record_expert_commands,
+        "record",
+        "record web videos and expert runs (test set with scenario flags)",
+        record.record,
+        record.record_commands,
     ),
+    Stage("label", "label the videos with VO and score the labels", label.label_videos, label.label_commands),
     Stage("features", "cache efficientnet-lite0 features", features.cache_all, features.cache_commands),
     Stage("pretrain", "pre-train on the pseudo-labelled videos (zero-shot)", train.pretrain, train.pretrain_commands),
     Stage("finetune", "fine-tune on the expert runs", train.finetune, train.finetune_commands),
@@ -39,6 +38,10 @@ def run_demo(
     """Run (or resume) the demo into `out`; returns the report's path."""
     layout = Layout(Path(out))
     plan = load_or_save_plan(layout, plan)
+    if plan.threads:
+        import torch
+
+        torch.set_num_threads(plan.threads)
     ctx = Context(plan, layout, progress)
     run_stages(ctx, STAGES, only, redo)
     return layout.report

@@ -36,8 +36,8 @@ class VideoPlan:
     hours: float = 0.25
     driving_fraction: float = 0.2
     clip_minutes: float = 1.5
-    width: int = 320
-    height: int = 180
+    width: int = 640
+    height: int = 360
     fps: int = 5
     seed: int = 0
 
@@ -48,22 +48,14 @@ class LabelPlan:
 
     Attributes:
         backend: VO backend (`opencv` runs on any CPU).
-        vo_params: backend parameters; pixel thresholds of `opencv` are tuned for 640-pixel-wide frames, so
-            smaller videos get them scaled down (corner spacing, parallax, inliers, corner quality).
+        vo_params: backend parameters (`citywalker label --vo-param`); the defaults of `opencv` are tuned
+            for 640 × 360 frames, the size of the videos here (at 320 × 180 its scale drifts badly).
         pose_rate_hz: rate of the VO poses (the paper ran DPVO at 5 Hz).
         label_rate_hz: rate of the training labels; the labelled poses are thinned to it before encoding.
     """
 
     backend: str = "opencv"
-    vo_params: dict[str, Any] = field(
-        default_factory=lambda: {
-            "min_distance": 5,
-            "init_parallax_px": 5.0,
-            "kf_parallax_px": 8.0,
-            "min_inliers": 20,
-            "quality": 0.001,
-        }
-    )
+    vo_params: dict[str, Any] = field(default_factory=dict)
     pose_rate_hz: float = 5.0
     label_rate_hz: float = 1.0
 
@@ -80,9 +72,9 @@ class ExpertPlan:
         seed: seed of the recordings (the test routes differ from the fine-tuning ones).
     """
 
-    train_clips: int = 18
+    train_clips: int = 30
     val_clips: int = 2
-    test_clips: int = 8
+    test_clips: int = 10
     width: int = 320
     height: int = 240
     fps: int = 5
@@ -104,22 +96,25 @@ class TrainPlan:
         pretrain_lr / finetune_lr: peak learning rates (cosine schedule).
         batch_size: samples per step.
         stride: label steps between training windows (1 = every window; targets are drawn anew each epoch).
+        heading_aug_prob / heading_aug_deg: the samples' heading augmentation (target and future rotated
+            together, `SampleConfig`): without it the policy learned to ignore its target and drove straight past
+            every corner in closed loop.
         encoder: the frozen image encoder.
-        threads: torch threads while training (0 = torch's default).
     """
 
     width: int = 128
     depth: int = 4
     heads: int = 4
     ff_dim: int = 512
-    pretrain_epochs: int = 15
-    finetune_epochs: int = 15
+    pretrain_epochs: int = 40
+    finetune_epochs: int = 40
     pretrain_lr: float = 5e-4
-    finetune_lr: float = 2e-4
+    finetune_lr: float = 3e-4
     batch_size: int = 32
     stride: int = 1
+    heading_aug_prob: float = 0.5
+    heading_aug_deg: float = 25.0
     encoder: str = "efficientnet-lite0"
-    threads: int = 0
 
 
 @dataclass
@@ -131,7 +126,7 @@ class ClosedLoopPlan:
         episodes: episodes per scenario, for every method.
         gps_sigma_m: GPS noise levels (σ of the white noise, metres); 0 is a perfect GPS.
         city_seed: the closed-loop city (never seen in training).
-        step_length_m: the robot's metres per label step (its cruise speed × 1 s; the expert's pace).
+        step_length_m: the robot's metres per label step (its cruise speed, 1 m/s, × 1 s).
         plan_hz: how often the policy re-plans (each plan encodes one frame).
     """
 
@@ -139,7 +134,7 @@ class ClosedLoopPlan:
     episodes: int = 3
     gps_sigma_m: tuple[float, ...] = (0.0, 2.5)
     city_seed: int = 777
-    step_length_m: float = 1.1
+    step_length_m: float = 1.0
     plan_hz: float = 2.0
 
 
@@ -155,6 +150,9 @@ class DemoPlan:
     closed_loop: ClosedLoopPlan = field(default_factory=ClosedLoopPlan)
     workers: int = 2
     """processes for the parallel stages (recording, labeling, encoding, closed loop)"""
+    threads: int = 1
+    """torch threads of the demo's own process (training, evaluation; 0 = torch's default). The CPU scales use
+    one: this model's small operations ran 8× slower with two threads on a busy 2-core machine."""
 
     def validate(self) -> None:
         if self.video.hours <= 0:
@@ -182,7 +180,7 @@ def preset(scale: str) -> DemoPlan:
     if scale == "medium":
         return DemoPlan(
             scale=scale,
-            video=VideoPlan(hours=1.0, clip_minutes=3.0, width=480, height=270),
+            video=VideoPlan(hours=1.0, clip_minutes=3.0),
             expert=ExpertPlan(train_clips=48, val_clips=4, test_clips=16),
             train=TrainPlan(width=256, depth=6, heads=8, ff_dim=1024, pretrain_epochs=20, finetune_epochs=20),
             closed_loop=ClosedLoopPlan(episodes=6),
@@ -190,7 +188,6 @@ def preset(scale: str) -> DemoPlan:
     return DemoPlan(
         scale=scale,
         video=VideoPlan(hours=10.0, clip_minutes=10.0, width=640, height=360, fps=30),
-        label=LabelPlan(vo_params={}),
         expert=ExpertPlan(train_clips=240, val_clips=20, test_clips=80, fps=15),
         train=TrainPlan(
             width=768,
@@ -205,6 +202,7 @@ def preset(scale: str) -> DemoPlan:
         ),
         closed_loop=ClosedLoopPlan(episodes=20, gps_sigma_m=(0.0, 2.5, 5.0)),
         workers=8,
+        threads=0,
     )
 
 

@@ -41,7 +41,7 @@ def machine() -> str:
 
 def embed(md_path: Path, root: Path, start: str, stop: str | None = None, skip_title: bool = True) -> list[str]:
     """Lines of another report from the first line starting with `start` up to (not including) `stop`,
-    headings demoted by two levels and image links rewritten relative to `root`."""
+    headings demoted by one level and image links rewritten relative to `root`."""
     lines = md_path.read_text().splitlines()
     try:
         i = next(k for k, ln in enumerate(lines) if ln.startswith(start))
@@ -52,7 +52,7 @@ def embed(md_path: Path, root: Path, start: str, stop: str | None = None, skip_t
     out = []
     for ln in lines[i:j]:
         if ln.startswith("#"):
-            ln = "##" + ln
+            ln = "#" + ln
         if ln.startswith("![") and "](" in ln and "://" not in ln:
             alt, target = ln.split("](", 1)
             ln = f"{alt}]({rel}/{target}"
@@ -84,13 +84,19 @@ def label_section(ctx: Context) -> list[str]:
             f"| {_fmt(c.get('ate_rmse_m'), 3)} | {_fmt(c.get('ate_percent'), 2)} | "
             f"{_fmt(c.get('rpe_trans_percent'), 2)} | {_fmt(c.get('rpe_rot_deg_per_frame'), 3)} |"
         )
-    p = q["pooled"]
-    lines.append(
-        f"| **all clips** | | {_fmt(p.get('tracked_pct'), 0, ' %')} | {_fmt(p.get('path_length_m'), 0)} | "
-        f"**{_fmt(p.get('ate_rmse_m'), 3)}** | **{_fmt(p.get('ate_percent'), 2)}** | "
-        f"{_fmt(p.get('rpe_trans_percent'), 2)} | {_fmt(p.get('rpe_rot_deg_per_frame'), 3)} |"
-    )
+    for kind, p in q["pooled"].items():
+        name = {"all": "all clips", "walk": "walking clips", "drive": "driving clips"}[kind]
+        lines.append(
+            f"| **mean, {name}** ({p['clips']}) | | {_fmt(p.get('tracked_pct'), 0, ' %')} | "
+            f"{_fmt(p.get('path_length_m'), 0)} (total) | **{_fmt(p.get('ate_rmse_m'), 3)}** | "
+            f"**{_fmt(p.get('ate_percent'), 2)}** | {_fmt(p.get('rpe_trans_percent'), 2)} | "
+            f"{_fmt(p.get('rpe_rot_deg_per_frame'), 3)} |"
+        )
     return lines
+
+
+def _median_ate(ctx: Context) -> float | None:
+    return ctx.summary("label")["label_quality"].get("ate_percent_median")
 
 
 def findings(ctx: Context) -> list[str]:
@@ -155,13 +161,13 @@ def write_report(ctx: Context) -> dict[str, Any]:
         s = ctx.summary(st.name)
         rows.append(f"| {st.title} | {s['seconds']:.0f} s | {s.get('line', '')} |")
     total = sum(ctx.summary(st.name)["seconds"] for st in STAGES if st.name != "report")
-    walks, expert = ctx.summary("record-walks"), ctx.summary("record-expert")
+    rec = ctx.summary("record")
     lines = [
         "# CityWalker in miniature: demo report",
         "",
-        f"- Scale `{plan.scale}`: {walks['minutes']:.1f} min of synthetic web video ({walks['walking']} walking, "
-        f"{walks['driving']} driving, {plan.video.width}×{plan.video.height} at {plan.video.fps} fps), "
-        f"{sum(expert['ok_clips'].values())} expert runs {expert['ok_clips']}; model {plan.train.width} wide × "
+        f"- Scale `{plan.scale}`: {rec['minutes']:.1f} min of synthetic web video ({rec['walking']} walking, "
+        f"{rec['driving']} driving, {plan.video.width}×{plan.video.height} at {plan.video.fps} fps), "
+        f"{sum(rec['ok_clips'].values())} expert runs {rec['ok_clips']}; model {plan.train.width} wide × "
         f"{plan.train.depth} layers on `{plan.train.encoder}` features.",
         f"- Machine: {machine()}; {plan.workers} worker processes; stages took {total / 60:.1f} min in all.",
         "- The web videos are labelled by visual odometry alone; the simulator's ground truth is used only to score "
@@ -180,7 +186,9 @@ def write_report(ctx: Context) -> dict[str, Any]:
         "## Label quality: VO labels against the simulator's ground truth",
         "",
         f"ATE after Sim(3) alignment per tracked segment (each has its own scale), pooled per clip; RPE between "
-        f"consecutive poses at {plan.label.pose_rate_hz:g} Hz. Frames tracked: pose rows written ÷ frames sampled.",
+        f"consecutive poses at {plan.label.pose_rate_hz:g} Hz (large where the walker stands still: tiny steps). "
+        "Frames tracked: pose rows written ÷ frames sampled. Median ATE over all clips: "
+        f"{_fmt(_median_ate(ctx), 2, ' %')} of the path.",
         "",
         *label_section(ctx),
         "",

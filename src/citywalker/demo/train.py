@@ -14,7 +14,7 @@ import yaml
 
 from citywalker.atomic import atomic_write_text
 from citywalker.config import save_config, to_dict
-from citywalker.demo.record import sample_config
+from citywalker.demo.record import train_sample_config
 from citywalker.demo.runner import Context, argv
 
 ZERO_SHOT = "zero-shot"
@@ -51,7 +51,7 @@ def pretrain_config(ctx: Context):
             datasets=[str(ctx.layout.web_labels)],
             features=t.encoder,
             batch_size=t.batch_size,
-            samples=sample_config(ctx),
+            samples=train_sample_config(ctx),
         ),
         optim=OptimConfig(lr=t.pretrain_lr),
         trainer=_trainer(ctx, t.pretrain_epochs),
@@ -66,7 +66,7 @@ def finetune_file(ctx: Context) -> dict[str, Any]:
 
     t = ctx.plan.train
     data = DataConfig(
-        datasets=[str(ctx.layout.expert)], features=t.encoder, batch_size=t.batch_size, samples=sample_config(ctx)
+        datasets=[str(ctx.layout.expert)], features=t.encoder, batch_size=t.batch_size, samples=train_sample_config(ctx)
     )
     return {
         "output_dir": str(ctx.layout.run(FINE_TUNED)),
@@ -82,15 +82,13 @@ def config_paths(ctx: Context) -> tuple[Path, Path]:
 
 
 def _fit(cfg, init_from: Path | None, ctx: Context) -> dict[str, Any]:
-    import torch
-
     from citywalker.training import train
 
-    if ctx.plan.train.threads:
-        torch.set_num_threads(ctx.plan.train.threads)
     last = Path(cfg.output_dir) / "last.ckpt"
     resume = last if last.exists() else None
     result = train(cfg, init_from=None if resume else init_from, resume=resume, progress=ctx.progress)
+    for old in Path(cfg.output_dir).glob("epoch=*.ckpt"):  # one per epoch, 16 MB each: last.ckpt is what is used
+        old.unlink()
     return {"checkpoint": str(result.last_checkpoint), "epochs": result.epochs, "steps": result.steps}
 
 
