@@ -1,15 +1,15 @@
-"""Stage 6b: closed-loop trials in a simulated city never seen in training — the fine-tuned policy and the
+"""Stage 7: closed-loop trials in a simulated city never seen in training — the fine-tuned policy and the
 straight-to-target baseline on the same seeded routes (forward, left, right, crossing, detour, crowd), with a
 perfect GPS and a noisy one.
 
 The work is cut into shards (one planner at one GPS level each), run in `plan.workers` processes into
-`<out>/closed-loop/shards/`, and merged into `closed_loop.json`, `closed_loop.md` and `closed_loop.png` with the
-benchmark's own summary, so the numbers equal one `citywalker closed-loop` run over everything.
+`<out>/closed-loop/shards/`; their episodes are gathered into `<out>/closed-loop/episodes.jsonl`, from which the
+benchmark itself writes `closed_loop.json`, `closed_loop.md` and `closed_loop.png` — the files one
+`citywalker closed-loop` run over everything writes (the episodes are seeded, so they are the same).
 """
 
 from __future__ import annotations
 
-import json
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -57,10 +57,10 @@ def shards(cfg, root: Path) -> list[tuple[Any, Path, float]]:
 
 
 def run_trials(ctx: Context) -> dict[str, Any]:
-    from citywalker.atomic import atomic_write_json, atomic_write_text
-    from citywalker.config import to_dict
-    from citywalker.deploy.closed_loop import load_done, markdown_table, plot_episodes, sim_config, summarise
-    from citywalker.sim.world import World
+    """Run the shards, gather their episodes into `closed-loop/episodes.jsonl`, and let the benchmark write its
+    reports from them (it finds every episode done and only summarises)."""
+    from citywalker.atomic import atomic_write_text
+    from citywalker.deploy.closed_loop import run_closed_loop
 
     cfg = closed_loop_config(ctx)
     cfg.validate()
@@ -70,23 +70,12 @@ def run_trials(ctx: Context) -> dict[str, Any]:
     map_items(
         _run_shard, [(c, ckpt, str(p)) for c, p, _ in parts], ctx.plan.workers, "closed loop", "shard", ctx.progress
     )
-    results = [r for _, p, _ in parts for r in load_done(p / "episodes.jsonl").values()]
-    order = {(n, float(g), s, e): i for i, (g, n, s, e) in enumerate(_jobs(cfg))}
-    results.sort(key=lambda r: order.get(r.key, len(order)))
-    rows = summarise(results)
-    atomic_write_json(root / "closed_loop.json", {"config": to_dict(cfg), "checkpoint": ckpt, "summary": rows})
-    note = (
-        f"Closed loop: {cfg.episodes} episodes per planner and GPS level, position from `{cfg.position_source}`, "
-        f"{cfg.pedestrians} pedestrians, city seed {cfg.city_seed}. Time to goal and path/route over successes.\n\n"
-    )
-    atomic_write_text(root / "closed_loop.md", note + markdown_table(rows))
-    world = World.generate(sim_config(cfg, cfg.gps_noise[0]).city, cfg.city_seed)
-    first = [r for r in results if r.gps_noise == cfg.gps_noise[0]]
-    picked = [r for p in cfg.planners for r in [x for x in first if x.planner == p][: cfg.plot_episodes]]
-    plot_episodes(world, picked, root / "closed_loop.png")
+    lines = [ln for _, p, _ in parts for ln in (p / "episodes.jsonl").read_text().splitlines() if ln.strip()]
+    atomic_write_text(root / "episodes.jsonl", "".join(ln + "\n" for ln in lines))
+    rows = run_closed_loop(cfg, ckpt, root, progress=False)
     table = {f"{r['planner']}|{r['gps_noise']:g}|{r['group']}": r["success_rate"] for r in rows}
     return {
-        "episodes": len(results),
+        "episodes": len(lines),
         "success": table,
         "line": "success (all routes, GPS σ = "
         + ", ".join(
@@ -96,16 +85,6 @@ def run_trials(ctx: Context) -> dict[str, Any]:
         )
         + f") → {root / 'closed_loop.md'}",
     }
-
-
-def _jobs(cfg) -> list[tuple[float, str, str, int]]:
-    """The benchmark's episode order: (GPS level, planner, scenario, seed)."""
-    return [
-        (noise, name, cfg.scenarios[i % len(cfg.scenarios)], cfg.seed + i)
-        for noise in cfg.gps_noise
-        for i in range(cfg.episodes)
-        for name in cfg.planners
-    ]
 
 
 def closed_loop_commands(ctx: Context) -> list[list[str]]:
@@ -122,7 +101,3 @@ def closed_loop_commands(ctx: Context) -> list[list[str]]:
         out=ctx.layout.closed_loop,
     )
     return [cmd]
-
-
-def load_summary(root: Path) -> dict[str, Any]:
-    return json.loads((root / "closed_loop.json").read_text())

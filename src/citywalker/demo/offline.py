@@ -1,4 +1,4 @@
-"""Stage 6a: the offline benchmark on the held-out expert test split — zero-shot and fine-tuned models beside the
+"""Stage 6: the offline benchmark on the held-out expert test split — zero-shot and fine-tuned models beside the
 constant-velocity and straight-to-target floors, in the paper's Table 1 and Table 4 layouts, with plots."""
 
 from __future__ import annotations

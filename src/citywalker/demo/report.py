@@ -1,4 +1,4 @@
-"""Stage 7: `<out>/report.md` — the run in one page: data, label quality, the offline tables, the closed loop,
+"""Stage 8: `<out>/report.md` — the run in one page: data, label quality, the offline tables, the closed loop,
 what they show, and the command that redoes each stage.
 
 The offline tables and the closed-loop table are taken from the reports their own commands wrote (so the demo

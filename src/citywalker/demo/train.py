@@ -1,4 +1,4 @@
-"""Stage 5: pre-train on the pseudo-labelled web videos (the zero-shot model), then fine-tune on the expert runs.
+"""Stages 4 and 5: pre-train on the pseudo-labelled web videos (the zero-shot model), then fine-tune on the expert runs.
 
 Both runs are written as ordinary configs under `<out>/configs/` first and read back from there, so the printed
 `citywalker train` / `citywalker finetune` commands redo exactly what ran. An interrupted run continues from its
