@@ -90,42 +90,11 @@ def test_commands(clips_dataset, pyav_frames, capsys):
     assert main(["features", str(ds.root), "--encoder", "nope"]) == 2
     assert main(["features", str(ds.root), "--encoder", "tiny", "--engine", "ray"]) in (0, 2)
     # eval sets: only splits with clips; drawn once, kept on a second run, refused with another seed
-    assert (
-        main(
-            [
-                "eval-sets",
-                str(ds.root),
-                "--splits",
-                "train",
-                "--set",
-                "stride=1",
-                "--set",
-                "arrived_steps=[1,2]",
-                "--set",
-                "target_steps=[3,4]",
-            ]
-        )
-        == 0
-    )
-    assert "train: " in capsys.readouterr().out
-    assert (
-        main(
-            [
-                "eval-sets",
-                str(ds.root),
-                "--splits",
-                "train",
-                "--set",
-                "stride=1",
-                "--set",
-                "arrived_steps=[1,2]",
-                "--set",
-                "target_steps=[3,4]",
-            ]
-        )
-        == 0
-    )
-    assert "(kept)" in capsys.readouterr().out
+    draw = ["eval-sets", str(ds.root), "--splits", "train"]
+    draw += ["--set", "stride=1", "--set", "arrived_steps=[1,2]", "--set", "target_steps=[3,4]"]
+    for says in ("train: ", "(kept)"):  # the first run draws the set, the second finds it stored
+        assert main(draw) == 0
+        assert says in capsys.readouterr().out
     assert main(["eval-sets", str(ds.root), "--splits", "train", "--seed", "3"]) == 2
     assert "seed" in capsys.readouterr().err
     assert main(["eval-sets", str(ds.root), "--splits", "val"]) == 1
