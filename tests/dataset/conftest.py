@@ -140,11 +140,5 @@ def pyav_frames(monkeypatch):
 
 
 @pytest.fixture(autouse=True)
-def one_torch_thread():
-    """Small tensors on a shared 2-core machine run faster (and steadier) on one thread."""
-    import torch
-
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+def one_torch_thread(one_torch_thread):
+    """Every test here runs torch on one thread (the fixture of tests/conftest.py)."""

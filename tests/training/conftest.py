@@ -32,11 +32,5 @@ def tiny_cfg(tmp_path):
 
 
 @pytest.fixture(autouse=True)
-def one_torch_thread():
-    """Tiny models run fastest on one thread, and much faster than on two when other jobs share the cores."""
-    import torch
-
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+def one_torch_thread(one_torch_thread):
+    """Every test here runs torch on one thread (the fixture of tests/conftest.py)."""
