@@ -1,7 +1,12 @@
+import sys
+from pathlib import Path
+
 import pytest
 import torch
 
 from citywalker.models import CityWalkerModel, EncoderConfig, ModelConfig, save_policy
+
+sys.path.insert(0, str(Path(__file__).parent))  # gps_fix.py, shared by the tests here
 
 TINY = ModelConfig(width=32, depth=1, heads=2, ff_dim=64)
 TINY_ENCODER = EncoderConfig(name="tiny", options={"dim": 32})

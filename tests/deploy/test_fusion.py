@@ -2,23 +2,13 @@
 Gauss–Markov bias, 1 Hz, dropouts) and a drifting, mis-scaled odometry."""
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 import pytest
+from gps_fix import GEO, Fix
 
 from citywalker.deploy.fusion import FusedEstimator, GpsEstimator, OdometryEstimator, Sensors, build_estimator
-from citywalker.geometry import GeoReference, wrap_angle
-
-GEO = GeoReference(40.7306, -73.9866)
-
-
-@dataclass
-class Fix:
-    t: float
-    lat: float
-    lon: float
-    accuracy: float | None
+from citywalker.geometry import wrap_angle
 
 
 def walk(seconds=300.0, dt=0.1, seed=0):

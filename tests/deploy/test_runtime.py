@@ -1,9 +1,9 @@
 """The control loop on a kinematic robot (a unicycle, no renderer): route following, watchdog, bad input."""
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
+from gps_fix import GEO, Fix
 
 from citywalker.deploy import (
     Controller,
@@ -15,17 +15,6 @@ from citywalker.deploy import (
     build_estimator,
 )
 from citywalker.deploy.runtime import Runtime
-from citywalker.geometry import GeoReference
-
-GEO = GeoReference(40.7306, -73.9866)
-
-
-@dataclass
-class Fix:
-    t: float
-    lat: float
-    lon: float
-    accuracy: float | None
 
 
 class UnicycleRobot:
