@@ -51,16 +51,16 @@ def write_video(
     stream.codec_context.time_base = time_base
     if codec == "libx264":
         stream.options = {"preset": "ultrafast", "g": "15"}
-    for i, t in enumerate(pts_s):
-        img = frames[i] if frames is not None else index_frame(i, width, height)
-        frame = av.VideoFrame.from_ndarray(img, format="rgb24")
-        frame.pts = int(round(t / time_base))
-        frame.time_base = time_base
-        for packet in stream.encode(frame):
-            container.mux(packet)
-    for packet in stream.encode():
-        container.mux(packet)
-    container.close()
+
+    def video_frames():
+        for i, t in enumerate(pts_s):
+            img = frames[i] if frames is not None else index_frame(i, width, height)
+            frame = av.VideoFrame.from_ndarray(img, format="rgb24")
+            frame.pts = int(round(t / time_base))
+            frame.time_base = time_base
+            yield frame
+
+    _encode_and_close(container, stream, video_frames())
     return path
 
 
@@ -69,16 +69,26 @@ def write_audio_only(path: Path, seconds: float = 1.0) -> Path:
     stream = container.add_stream("aac", rate=16000)
     n = int(16000 * seconds)
     samples = (0.1 * np.sin(np.arange(n) / 10.0)).astype(np.float32).reshape(1, -1)
-    for start in range(0, n, 1024):
-        frame = av.AudioFrame.from_ndarray(samples[:, start : start + 1024], format="fltp", layout="mono")
-        frame.sample_rate = 16000
-        frame.pts = start
+
+    def audio_frames():
+        for start in range(0, n, 1024):
+            frame = av.AudioFrame.from_ndarray(samples[:, start : start + 1024], format="fltp", layout="mono")
+            frame.sample_rate = 16000
+            frame.pts = start
+            yield frame
+
+    _encode_and_close(container, stream, audio_frames())
+    return path
+
+
+def _encode_and_close(container, stream, frames) -> None:
+    """Encode every frame into `stream`, flush the encoder's delayed packets, and close the file."""
+    for frame in frames:
         for packet in stream.encode(frame):
             container.mux(packet)
     for packet in stream.encode():
         container.mux(packet)
     container.close()
-    return path
 
 
 def kitti_frames(kitti: Path, indices, size: tuple[int, int] | None = None) -> list[np.ndarray]:
