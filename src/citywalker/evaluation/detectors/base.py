@@ -49,6 +49,26 @@ class Detections:
         if len(self.person_boxes) != len(self.person_scores) or len(self.light_boxes) != len(self.light_scores):
             raise ValueError("Detections: every box needs one score")
 
+    @classmethod
+    def from_classes(
+        cls,
+        width: int,
+        height: int,
+        boxes: np.ndarray,
+        scores: np.ndarray,
+        classes: np.ndarray,
+        person_ids: Sequence[int],
+        light_ids: Sequence[int],
+        min_score: float,
+    ) -> Detections:
+        """A class-id detector's output (boxes (K, 4) pixels, scores (K,), class ids (K,) of its label map) as
+        persons and traffic lights; detections scoring below `min_score` are dropped."""
+        scores = np.asarray(scores)
+        keep = scores >= min_score
+        person = keep & np.isin(classes, person_ids)
+        light = keep & np.isin(classes, light_ids)
+        return cls(width, height, boxes[person], scores[person], boxes[light], scores[light])
+
 
 class Detector:
     """Base class: subclasses set `name`, `labels`, `limits`, implement `detect`, and describe their model."""

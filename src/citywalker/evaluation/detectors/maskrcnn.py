@@ -82,7 +82,6 @@ class MaskRcnnDetector(Detector):
         boxes = out["boxes"].numpy().astype(np.float64)
         scores = out["scores"].numpy().astype(np.float64)
         labels = out["labels"].numpy()
-        keep = scores >= self.options.min_score
-        person = keep & (labels == COCO_PERSON)
-        light = keep & (labels == COCO_TRAFFIC_LIGHT)
-        return Detections(w, h, boxes[person], scores[person], boxes[light], scores[light])
+        return Detections.from_classes(
+            w, h, boxes, scores, labels, [COCO_PERSON], [COCO_TRAFFIC_LIGHT], self.options.min_score
+        )

@@ -100,9 +100,6 @@ class OpenCvDnnDetector(Detector):
                 f"{o.model}: output shape {out.shape} is not the SSD DetectionOutput layout (1, 1, K, 7)"
             )
         rows = out[0, 0].astype(np.float64)
-        rows = rows[rows[:, 2] >= o.min_score]
         boxes = np.clip(rows[:, 3:7], 0.0, 1.0) * [w, h, w, h]
-        cls = rows[:, 1].astype(int)
-        person = np.isin(cls, o.person_ids)
-        light = np.isin(cls, o.light_ids)
-        return Detections(w, h, boxes[person], rows[person, 2], boxes[light], rows[light, 2])
+        classes = rows[:, 1].astype(int)
+        return Detections.from_classes(w, h, boxes, rows[:, 2], classes, o.person_ids, o.light_ids, o.min_score)
