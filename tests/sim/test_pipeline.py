@@ -9,7 +9,7 @@ import av
 import numpy as np
 import pytest
 
-from citywalker.sim.annotate import Annotator, WindowDepth, annotate_frame
+from citywalker.sim.annotate import Annotator, WindowDepth
 from citywalker.sim.camera import camera_pose
 from citywalker.sim.meshes import STATIC_FLOATS, MeshBuilder
 from citywalker.sim.pipeline import View, record_views
@@ -42,7 +42,7 @@ def _walk_views(env, n: int):
 
 
 def test_overlapped_loop_equals_render_then_annotate(env):
-    """Frames and rows of `record_views` are those of render() → annotate_frame(depth()) frame by frame."""
+    """Frames and rows of `record_views` are those of render() → Annotator.frame(depth()) frame by frame."""
     k, c = env.intrinsics, env.cfg.camera
     out = _Frames()
     rows = record_views(env.renderer, Annotator(env.world), k, c.width, c.height, _walk_views(env, 8), out)
@@ -51,7 +51,7 @@ def test_overlapped_loop_equals_render_then_annotate(env):
         frames.append(env.renderer.render(v.pose, k, c.width, c.height, v.t, v.people))
         if v.annotate:
             depth = env.renderer.depth()
-            want_rows.append(annotate_frame(env.world, v.t, v.pose, k, c.width, c.height, v.people, depth, v.agent_xy))
+            want_rows.append(Annotator(env.world).frame(v.t, v.pose, k, c.width, c.height, v.people, depth, v.agent_xy))
     assert len(out.frames) == 8 and all(np.array_equal(a, b) for a, b in zip(out.frames, frames, strict=True))
     assert rows == want_rows and len(rows) == 4
     assert sum(len(r["persons"]) for r in rows) > 0  # the walk sees people

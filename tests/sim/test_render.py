@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from citywalker.sim.annotate import annotate_frame
+from citywalker.sim.annotate import Annotator
 from citywalker.sim.camera import camera_pose, project
 from citywalker.sim.renderer import PedestrianInstances, RendererUnavailable, create_context
 
@@ -65,7 +65,7 @@ def test_projected_person_lands_where_it_was_drawn(env):
     mask = np.abs(frame.astype(int) - empty.astype(int)).sum(axis=2) > 0
     rows, cols = np.nonzero(mask)
     drawn = [cols.min(), rows.min(), cols.max() + 1, rows.max() + 1]
-    row = annotate_frame(env.world, 0.0, pose, k, c.width, c.height, people, depth)
+    row = Annotator(env.world).frame(0.0, pose, k, c.width, c.height, people, depth)
     assert len(row["persons"]) == 1
     box = row["persons"][0]["box"]
     # the drawn pixels lie inside the annotated box, and fill most of it (the box is the body's bounding cylinder)
@@ -100,9 +100,9 @@ def test_hidden_person_is_not_annotated(env):
     c = env.cfg.camera
     people = _person(lot.x0 + 15.0, y, 0.15)
     env.renderer.render(pose, env.intrinsics, c.width, c.height, 0.0, people)
-    row = annotate_frame(w, 0.0, pose, env.intrinsics, c.width, c.height, people, env.renderer.depth())
+    row = Annotator(w).frame(0.0, pose, env.intrinsics, c.width, c.height, people, env.renderer.depth())
     assert row["persons"] == []
-    row = annotate_frame(w, 0.0, pose, env.intrinsics, c.width, c.height, people, None)  # without the occlusion test
+    row = Annotator(w).frame(0.0, pose, env.intrinsics, c.width, c.height, people, None)  # without the occlusion test
     assert len(row["persons"]) == 1
 
 
@@ -116,8 +116,8 @@ def test_light_annotations_show_the_state_that_was_drawn(env):
     seen = 0
     for t in (1.0, 21.0):
         frame = env.renderer.render(pose, env.intrinsics, c.width, c.height, t, None)
-        row = annotate_frame(
-            w, t, pose, env.intrinsics, c.width, c.height, None, env.renderer.depth(), np.array([ax, ay])
+        row = Annotator(w).frame(
+            t, pose, env.intrinsics, c.width, c.height, None, env.renderer.depth(), np.array([ax, ay])
         )
         assert row["crossing"] is True
         for light in row["lights"]:

@@ -131,7 +131,12 @@ class Annotator:
         depth: DepthLookup | None,
         agent_xy: np.ndarray | None = None,
     ) -> dict[str, Any]:
-        """The annotation row of one frame seen from camera-to-world `pose` at time t (see `annotate_frame`)."""
+        """The annotation row of one frame seen from camera-to-world `pose` at time t.
+
+        `depth` (H, W) metric depth of the rendered frame (`Renderer.depth`, or a `WindowDepth` of
+        `Renderer.depth_window`); None skips the occlusion test. `agent_xy` (the walker's or robot's ground
+        position) sets the crossing flag; default: below the camera.
+        """
         cam = pose[:3, 3]
         return {
             "t": round(float(t), 6),
@@ -209,23 +214,3 @@ class Annotator:
         dx = np.maximum(np.maximum(r[:, 0] - x, 0.0), x - r[:, 2])
         dy = np.maximum(np.maximum(r[:, 1] - y, 0.0), y - r[:, 3])
         return bool((np.hypot(dx, dy) <= CROSSING_NEAR_M).any())
-
-
-def annotate_frame(
-    world: World,
-    t: float,
-    pose: np.ndarray,
-    k: Intrinsics,
-    width: int,
-    height: int,
-    people: PedestrianInstances | None,
-    depth: DepthLookup | None,
-    agent_xy: np.ndarray | None = None,
-) -> dict[str, Any]:
-    """The annotation row of one frame seen from camera-to-world `pose` at time t.
-
-    `depth` (H, W) metric depth of the rendered frame (`Renderer.depth`, or a `WindowDepth` of
-    `Renderer.depth_window`); None skips the occlusion test. `agent_xy` (the walker's or robot's ground position)
-    sets the crossing flag; default: below the camera. Many frames of one world: use one `Annotator`.
-    """
-    return Annotator(world).frame(t, pose, k, width, height, people, depth, agent_xy)
