@@ -30,6 +30,7 @@ import time
 import numpy as np
 import torch
 
+from _policy import CPU_SMALL, random_policy
 from citywalker.deploy.closed_loop import ClosedLoopConfig, sim_config
 from citywalker.deploy.controller import Controller, ControllerConfig
 from citywalker.deploy.fusion import build_estimator
@@ -37,18 +38,7 @@ from citywalker.deploy.navigator import Navigator, Plan, StraightPlanner
 from citywalker.deploy.robot import SimRobot
 from citywalker.deploy.route import Route, RouteTracker
 from citywalker.deploy.runtime import Runtime
-from citywalker.models import CityWalkerModel, EncoderConfig, ModelConfig, Policy, PolicyConfig
-
-CPU_SMALL = ModelConfig(width=256, depth=4, heads=4, ff_dim=1024)
-
-
-def make_policy() -> Policy:
-    enc_cfg = EncoderConfig(name="efficientnet-lite0")
-    encoder = enc_cfg.build()
-    torch.manual_seed(0)
-    model = CityWalkerModel(CPU_SMALL, encoder.dim)
-    cfg = PolicyConfig(model=CPU_SMALL, encoder=enc_cfg, encoder_dim=encoder.dim, encoder_key=encoder.key)
-    return Policy(model, encoder, cfg)
+from citywalker.models import EncoderConfig
 
 
 class ReencodePlanner(Navigator):
@@ -116,7 +106,7 @@ def main() -> None:
     load_before = os.getloadavg()[0]
     sim = sim_config(ClosedLoopConfig(), 2.5)
     robots = [SimRobot.create(sim) for _ in range(4)]
-    policy = make_policy()
+    policy = random_policy(EncoderConfig(name="efficientnet-lite0"), CPU_SMALL)
     results: dict[str, dict] = {}
     for threads in args.threads:
         torch.set_num_threads(threads)

@@ -25,15 +25,8 @@ from collections import deque
 
 import torch
 
-from citywalker.models import CityWalkerModel, EncoderConfig, ModelConfig, Policy, PolicyConfig
-
-
-def make_policy(enc_cfg: EncoderConfig, model_cfg: ModelConfig) -> Policy:
-    encoder = enc_cfg.build()
-    torch.manual_seed(0)
-    model = CityWalkerModel(model_cfg, encoder.dim)
-    cfg = PolicyConfig(model=model_cfg, encoder=enc_cfg, encoder_dim=encoder.dim, encoder_key=encoder.key)
-    return Policy(model, encoder, cfg)
+from _policy import CPU_SMALL, random_policy
+from citywalker.models import EncoderConfig, ModelConfig, Policy
 
 
 def _timed(fn):
@@ -86,13 +79,13 @@ def main() -> None:
     args = ap.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
-    paper = make_policy(
+    paper = random_policy(
         EncoderConfig("dinov2-base", {"weights": "random", "crop": [350, 630], "pos_embed": "hub"}), ModelConfig()
     )
     res_paper = compare(paper, args.steps)
     print("paper", res_paper, flush=True)
     del paper
-    lite = make_policy(EncoderConfig("efficientnet-lite0"), ModelConfig(width=256, depth=4, heads=4, ff_dim=1024))
+    lite = random_policy(EncoderConfig("efficientnet-lite0"), CPU_SMALL)
     res_lite = compare(lite, args.lite_steps)
     print("efficientnet-lite0", res_lite, flush=True)
     out = {
