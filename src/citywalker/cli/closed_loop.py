@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from citywalker.cli.common import Stopwatch, add_command
+from citywalker.cli.common import Stopwatch, add_command, add_threads_option, set_threads
 
 
 def register(sub) -> None:
@@ -32,7 +32,7 @@ def register(sub) -> None:
     p.add_argument("--step-length", type=float, default=d.step_length, help="robot metres per label step")
     p.add_argument("--plan-hz", type=float, default=d.plan_hz, help="policy re-plan rate (0 = every control step)")
     p.add_argument("--plot-episodes", type=int, default=d.plot_episodes, help="episodes per planner in the plot")
-    p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch's default)")
+    add_threads_option(p)
     p.add_argument("--out", type=Path, default=Path("closed-loop"), help="output folder (re-runs resume)")
     p.set_defaults(func=run)
 
@@ -41,10 +41,7 @@ def run(args) -> int:
     from citywalker.deploy.closed_loop import ClosedLoopConfig, run_closed_loop
 
     watch = Stopwatch()
-    if args.threads:
-        import torch
-
-        torch.set_num_threads(args.threads)
+    set_threads(args)
     cfg = ClosedLoopConfig(
         episodes=args.episodes,
         scenarios=tuple(args.scenarios),

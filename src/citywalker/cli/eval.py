@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from citywalker.cli.common import Stopwatch, add_command
+from citywalker.cli.common import Stopwatch, add_command, add_eval_set_options
 
 
 def register(sub) -> None:
@@ -18,7 +18,7 @@ def register(sub) -> None:
     p.add_argument("--checkpoint", type=Path, default=None, help="policy checkpoint to evaluate (named by --name)")
     p.add_argument("--name", default=None, help="name of --checkpoint in the tables (default: its file stem)")
     p.add_argument("--data", type=Path, required=True, help="dataset folder with eval/<split>.npz")
-    p.add_argument("--split", default="test", help="which evaluation set (default: test)")
+    add_eval_set_options(p)
     p.add_argument(
         "--compare", nargs="*", default=[], metavar="NAME=CKPT", help="more checkpoints side by side, each NAME=PATH"
     )
@@ -34,7 +34,6 @@ def register(sub) -> None:
         help="scenarios (or All) that get a qualitative figure (default: every labelled one and All; none: no names)",
     )
     p.add_argument("--batch-size", type=int, default=64, help="samples per forward pass")
-    p.add_argument("--seed", type=int, default=0, help="seed to draw the evaluation set with, if it is not stored yet")
     p.set_defaults(func=run)
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import sys
 
-from citywalker.cli.common import Stopwatch, add_command
+from citywalker.cli.common import Stopwatch, add_command, add_config_options, add_threads_option, set_threads
 
 
 def register(sub) -> None:
@@ -27,7 +27,7 @@ def register(sub) -> None:
     p.add_argument("--batch-size", type=int, default=16, help="frames per encoder call (default: %(default)s)")
     p.add_argument("--engine", choices=["local", "ray"], default="local", help="one process, or one Ray task per clip")
     p.add_argument("--address", default=None, help="Ray cluster address (engine ray; default: start a local one)")
-    p.add_argument("--threads", type=int, default=None, help="torch threads for the encoder (default: torch's)")
+    add_threads_option(p)
     p.set_defaults(func=run_features)
 
     p = add_command(
@@ -39,8 +39,7 @@ def register(sub) -> None:
     p.add_argument("dataset", help="dataset folder")
     p.add_argument("--splits", nargs="+", default=["val", "test"], help="splits to draw (default: val test)")
     p.add_argument("--seed", type=int, default=0, help="random seed of targets and noise (default: %(default)s)")
-    p.add_argument("--config", default=None, help="YAML SampleConfig (default: the reference's settings)")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE", help="override")
+    add_config_options(p, "YAML SampleConfig (default: the reference's settings)")
     p.add_argument("--overwrite", action="store_true", help="redraw existing sets (drops their scenario flags)")
     p.set_defaults(func=run_eval_sets)
 
@@ -71,10 +70,7 @@ def run_features(args) -> int:
     from citywalker.dataset.features import cache_features
     from citywalker.dataset.format import Dataset, DatasetError
 
-    if args.threads:
-        import torch
-
-        torch.set_num_threads(args.threads)
+    set_threads(args)
     try:
         ds = Dataset(args.dataset)
         summary = cache_features(ds, args.encoder, _encoder_kwargs(args), args.batch_size, args.engine, args.address)

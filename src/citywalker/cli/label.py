@@ -8,7 +8,7 @@ from pathlib import Path
 
 import yaml
 
-from citywalker.cli.common import add_command
+from citywalker.cli.common import add_command, add_config_options
 
 
 def register(sub) -> None:
@@ -25,8 +25,7 @@ def register(sub) -> None:
     )
     p.add_argument("inputs", nargs="+", metavar="INPUT", help="video files or image folders (with times.txt)")
     p.add_argument("--out", required=True, help="dataset folder (created or extended)")
-    p.add_argument("--config", help="YAML file of LabelConfig fields")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config field")
+    add_config_options(p, "YAML file of LabelConfig fields")
     p.add_argument("--vo", help="VO backend: opencv (default), pycolmap, dpvo, import")
     p.add_argument("--vo-param", action="append", default=[], metavar="KEY=VALUE", help="backend parameter")
     p.add_argument("--pose-rate", type=float, help="poses per second of video (default 5)")
@@ -76,7 +75,7 @@ def run_label(args) -> int:
     from citywalker.odometry import BackendUnavailable
 
     try:
-        cfg = load_config(LabelConfig, args.config, args.set)
+        cfg = load_config(LabelConfig, args.config, args.overrides)
     except ConfigError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from citywalker.cli.common import Stopwatch, add_command
+from citywalker.cli.common import Stopwatch, add_command, add_eval_set_options
 
 
 def register(sub) -> None:
@@ -19,7 +19,7 @@ def register(sub) -> None:
         "written into every report.",
     )
     p.add_argument("dataset", type=Path, help="dataset folder")
-    p.add_argument("--split", default="test", help="which evaluation set (default: test)")
+    add_eval_set_options(p)
     p.add_argument(
         "--detector",
         default="auto",
@@ -42,7 +42,6 @@ def register(sub) -> None:
     p.add_argument("--person-score", type=float, default=0.5, help="persons count above this score")
     p.add_argument("--proximity-area", type=float, default=0.25, help="Proximity: largest person box fraction")
     p.add_argument("--crowd-persons", type=int, default=5, help="Crowd: at least this many persons")
-    p.add_argument("--seed", type=int, default=0, help="seed to draw the evaluation set with, if it is not stored yet")
     p.set_defaults(func=run)
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from citywalker.cli.common import Stopwatch, add_command
+from citywalker.cli.common import Stopwatch, add_command, pick
 
 
 def register(sub) -> None:
@@ -34,15 +34,7 @@ def run(args) -> int:
     from citywalker.deploy.gps_server import GpsServer, print_qr
 
     watch = Stopwatch()
-    server = GpsServer(
-        host=args.host,
-        port=args.port,
-        token=args.token,
-        state_dir=args.state_dir,
-        log_path=args.log,
-        max_skew=args.max_skew,
-        public_host=args.public_host,
-    )
+    server = GpsServer(**pick(args, "host", "port", "token", "state_dir", "max_skew", "public_host", log_path="log"))
 
     def ready(srv: GpsServer) -> None:
         print_qr(srv.url)
