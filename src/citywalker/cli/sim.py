@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from citywalker.cli.common import Stopwatch, add_command
+from citywalker.cli.common import Stopwatch, add_command, pick
 
 
 def register(sub) -> None:
@@ -25,12 +25,9 @@ def register(sub) -> None:
     w.add_argument("--out", type=Path, required=True, help="output folder (videos/, gt/, annotations/, meta/)")
     w.add_argument("--hours", type=float, required=True, help="total video length to record")
     w.add_argument("--seed", type=int, default=0, help="seed of every city, walker and look (default 0)")
-    w.add_argument("--width", type=int, default=640)
-    w.add_argument("--height", type=int, default=360)
-    w.add_argument("--fps", type=int, default=30)
+    _video_options(w, fps=30)
     w.add_argument("--clip-minutes", type=float, default=10.0, help="length of each video (default 10)")
     w.add_argument("--driving-fraction", type=float, default=0.0, help="share of videos filmed from a car (0–1)")
-    w.add_argument("--textures", choices=("procedural", "miniworld"), default="procedural")
     w.set_defaults(func=_walks)
     e = add_command(
         ss,
@@ -44,14 +41,22 @@ def register(sub) -> None:
     e.add_argument(
         "--splits", default="train=0.7,val=0.1,test=0.2", help="fractions or counts per split, e.g. train=20,test=4"
     )
-    e.add_argument("--width", type=int, default=640)
-    e.add_argument("--height", type=int, default=360)
-    e.add_argument("--fps", type=int, default=15, help="video frame rate, a multiple of --pose-hz (default 15)")
+    _video_options(e, fps=15, fps_help="video frame rate, a multiple of --pose-hz (default 15)")
     e.add_argument("--pose-hz", type=float, default=5.0, help="rate of poses and annotations (default 5)")
     e.add_argument("--camera-height", type=float, default=0.5, help="robot camera height in metres (default 0.5)")
-    e.add_argument("--textures", choices=("procedural", "miniworld"), default="procedural")
     e.set_defaults(func=_expert)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
+
+
+_VIDEO = ("width", "height", "fps", "textures")  # the options `_video_options` adds
+
+
+def _video_options(p: argparse.ArgumentParser, fps: int, fps_help: str | None = None) -> None:
+    """What both recorders take about the rendered video: frame size, frame rate and textures."""
+    p.add_argument("--width", type=int, default=640)
+    p.add_argument("--height", type=int, default=360)
+    p.add_argument("--fps", type=int, default=fps, help=fps_help)
+    p.add_argument("--textures", choices=("procedural", "miniworld"), default="procedural")
 
 
 def _walks(args: argparse.Namespace) -> int:
@@ -60,17 +65,7 @@ def _walks(args: argparse.Namespace) -> int:
     if not 0.0 <= args.driving_fraction <= 1.0:
         raise SystemExit("--driving-fraction must be between 0 and 1")
     sw = Stopwatch()
-    job = WalkJob(
-        out=args.out,
-        hours=args.hours,
-        seed=args.seed,
-        width=args.width,
-        height=args.height,
-        fps=args.fps,
-        clip_minutes=args.clip_minutes,
-        driving_fraction=args.driving_fraction,
-        textures=args.textures,
-    )
+    job = WalkJob(**pick(args, "out", "hours", "seed", *_VIDEO, "clip_minutes", "driving_fraction"))
     res = record_walks(job)
     made = [r for r in res if not r.get("skipped")]
     print(f"recorded {len(made)} videos ({len(res) - len(made)} already done) in {args.out} in {sw}")
@@ -81,18 +76,7 @@ def _expert(args: argparse.Namespace) -> int:
     from citywalker.sim.recorder import ExpertJob, record_expert
 
     sw = Stopwatch()
-    job = ExpertJob(
-        out=args.out,
-        clips=args.clips,
-        seed=args.seed,
-        splits=args.splits,
-        width=args.width,
-        height=args.height,
-        fps=args.fps,
-        pose_hz=args.pose_hz,
-        camera_height_m=args.camera_height,
-        textures=args.textures,
-    )
+    job = ExpertJob(**pick(args, "out", "clips", "seed", "splits", *_VIDEO, "pose_hz", camera_height_m="camera_height"))
     try:
         res = record_expert(job)
     except ValueError as e:
