@@ -65,6 +65,17 @@ def bundle_adjust(
     if len(uv) == 0:
         return cams, points, np.zeros(0)
     cost, w = robust_cost(res)
+    # the Schur complement is built from observation pairs that share a point (no dense W: large matrix
+    # products would start BLAS threads, which on a busy machine cost more than they save)
+    table = np.full((n, m), -1)
+    table[pt_idx, cam_idx] = np.arange(len(pt_idx))
+    pairs = []
+    for c1 in range(n_fixed, m):
+        for c2 in range(c1, m):
+            both = (table[:, c1] >= 0) & (table[:, c2] >= 0)
+            if both.any():
+                pairs.append((c1, c2, table[both, c1], table[both, c2]))
+    obs_of = [np.nonzero(cam_idx == c)[0] for c in range(m)]
     for _ in range(iterations):
         z = xc[:, 2]
         # d(pixel)/d(camera-frame point), (K, 2, 3)
@@ -76,31 +87,31 @@ def bundle_adjust(
         rx = xc - cams[cam_idx, :, 3]  # R X
         jc = np.concatenate([dp @ -_skew(rx), dp], axis=2)  # (K, 2, 6): rotation, translation
         jp = dp @ cams[cam_idx, :, :3]  # (K, 2, 3)
-        wk = w[:, None, None]
-        u_blocks = np.zeros((m, 6, 6))
-        np.add.at(u_blocks, cam_idx, np.einsum("kai,kaj->kij", jc * wk, jc))
-        v_blocks = np.zeros((n, 3, 3))
-        np.add.at(v_blocks, pt_idx, np.einsum("kai,kaj->kij", jp * wk, jp))
-        wcp = np.einsum("kai,kaj->kij", jc * wk, jp)  # (K, 6, 3)
-        gc = np.zeros((m, 6))
-        np.add.at(gc, cam_idx, np.einsum("kai,ka->ki", jc * wk, res))
-        gp = np.zeros((n, 3))
-        np.add.at(gp, pt_idx, np.einsum("kai,ka->ki", jp * wk, res))
+        jcw = jc * w[:, None, None]
+        jpw = jp * w[:, None, None]
+        u_blocks = np.stack([np.tensordot(jcw[o], jc[o], axes=([0, 1], [0, 1])) for o in obs_of])  # (M, 6, 6)
+        gc = np.stack([np.einsum("kai,ka->i", jcw[o], res[o]) for o in obs_of])  # (M, 6)
+        vk = np.einsum("kai,kaj->kij", jpw, jp).reshape(-1, 9)
+        v_blocks = np.stack([np.bincount(pt_idx, vk[:, e], n) for e in range(9)], axis=1).reshape(n, 3, 3)
+        gk = np.einsum("kai,ka->ki", jpw, res)
+        gp = np.stack([np.bincount(pt_idx, gk[:, e], n) for e in range(3)], axis=1)
+        wk = np.einsum("kai,kaj->kij", jcw, jp)  # (K, 6, 3): each observation's camera–point block of W
         improved = False
         for _try in range(8):
             u_d = u_blocks + lam * np.eye(6) * (1 + np.einsum("kii->ki", u_blocks)[:, :, None])
             v_d = v_blocks + lam * np.eye(3) * (1 + np.einsum("kii->ki", v_blocks)[:, :, None])
             v_inv = np.linalg.inv(v_d + 1e-9 * np.eye(3))
-            # dense W (6M, 3N) is small for a local window
-            wmat = np.zeros((m, 6, n, 3))
-            np.add.at(wmat, (cam_idx, slice(None), pt_idx), wcp)
-            wmat = wmat.reshape(6 * m, n, 3)
-            wv = np.einsum("anj,njk->ank", wmat, v_inv)  # W V⁻¹, (6M, N, 3)
+            wvk = wk @ v_inv[pt_idx]  # W V⁻¹ per observation, (K, 6, 3)
             s = np.zeros((6 * m, 6 * m))
             for c in range(m):
                 s[6 * c : 6 * c + 6, 6 * c : 6 * c + 6] = u_d[c]
-            s -= np.einsum("ank,bnk->ab", wv, wmat)
-            rhs = -gc.reshape(-1) + np.einsum("ank,nk->a", wv, gp)
+            for c1, c2, k1, k2 in pairs:
+                blk = np.tensordot(wvk[k1], wk[k2], axes=([0, 2], [0, 2]))
+                s[6 * c1 : 6 * c1 + 6, 6 * c2 : 6 * c2 + 6] -= blk
+                if c1 != c2:
+                    s[6 * c2 : 6 * c2 + 6, 6 * c1 : 6 * c1 + 6] -= blk.T
+            rk = np.einsum("kij,kj->ki", wvk, gp[pt_idx])
+            rhs = -gc.reshape(-1) + np.stack([rk[o].sum(0) for o in obs_of]).reshape(-1)
             if n_fixed == 1 and m > 1:
                 # gauge: no motion of camera 1's centre along the baseline from camera 0
                 b = cams[1, :, :3].T @ -cams[1, :, 3] - cams[0, :, :3].T @ -cams[0, :, 3]
@@ -114,7 +125,9 @@ def bundle_adjust(
             except np.linalg.LinAlgError:
                 lam *= 10
                 continue
-            dpts = -np.einsum("njk,nk->nj", v_inv, gp + np.einsum("anj,a->nj", wmat, dc))
+            wd = np.einsum("kij,ki->kj", wk, dc.reshape(m, 6)[cam_idx])  # Wᵀ δc per observation, (K, 3)
+            wd = np.stack([np.bincount(pt_idx, wd[:, e], n) for e in range(3)], axis=1)
+            dpts = -np.einsum("njk,nk->nj", v_inv, gp + wd)
             new_cams = cams.copy()
             d = dc.reshape(m, 6)
             for c in range(n_fixed, m):

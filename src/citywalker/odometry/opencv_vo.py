@@ -99,8 +99,13 @@ class OpenCVVOConfig:
     refine_max_px: float = 2.0
     retriangulate: bool = True
     retriangulate_gain: float = 1.5
-    ba_window: int = 0
+    ba_window: int = 6
     ba_iterations: int = 5
+    k1: float = 0.0
+    calibrate_k1: bool = True
+    calib_keyframes: int = 12
+    calib_step: float = 0.02
+    calib_iterations: int = 8
     seed: int = 0
     max_width: int | None = 1280
 
@@ -135,6 +140,7 @@ class _Tracker:
         self.ncc = 1.0
         self.k = k.astype(np.float64)
         self.k_inv = np.linalg.inv(self.k)
+        self.k1 = cfg.k1  # radial distortion in use (normalised units); estimated per segment when calibrate_k1
         self.lk = dict(
             winSize=(cfg.lk_window, cfg.lk_window),
             maxLevel=cfg.lk_levels,
@@ -146,6 +152,7 @@ class _Tracker:
         self.tracked: list[int] = []
         self.inlier_ratio: list[float] = []
         self.reasons: dict[str, int] = {}
+        self.k1_found: list[float] = []  # k1 estimated on each segment
         self._reset()
 
     # ------------------------------------------------------------------ state
@@ -165,6 +172,10 @@ class _Tracker:
         self.kf_imgs: dict[int, np.ndarray] = {}  # keyframe index → image, for keyframes that still have tracks
         self.kf_obs: list[tuple[np.ndarray, np.ndarray]] = []  # per keyframe: track ids (sorted), pixels
         self.kf_row: list[int] = []  # per keyframe: its row in the segment
+        self.row_kf: list[int] = []  # per segment row: the keyframe its pose hangs from
+        self.row_rel: list[np.ndarray] = []  # per segment row: its pose relative to that keyframe (3×4)
+        self.map_tid = np.zeros(0, np.int64)  # every triangulated point still seen by a window keyframe (sorted)
+        self.map_xyz = np.zeros((0, 3))
         self.seg_t: list[float] = []
         self.seg_poses: list[np.ndarray] = []  # world-to-camera 3×4
         self.buffer: list[tuple[float, np.ndarray, np.ndarray]] = []  # frames before initialisation
@@ -181,7 +192,7 @@ class _Tracker:
             self.n_unposed += len(self.buffer)
         elif self.state == "track":
             if len(self.seg_t) >= self.cfg.min_segment_poses:
-                wc = np.array([_inv34(p) for p in self.seg_poses])
+                wc = np.array([_inv34(p) for p in self._final_poses()])
                 self.segments.append(TrackedSegment(np.array(self.seg_t), wc, reason))
                 self.reasons[reason] = self.reasons.get(reason, 0) + 1
             else:
@@ -204,6 +215,7 @@ class _Tracker:
             "tracked_points_mean": float(np.mean(self.tracked)) if self.tracked else 0.0,
             "inlier_ratio_mean": float(np.mean(self.inlier_ratio)) if self.inlier_ratio else 0.0,
             "end_reasons": dict(self.reasons),
+            "k1": [round(k, 4) for k in self.k1_found],
         }
 
     # ------------------------------------------------------------------ per frame
@@ -326,16 +338,17 @@ class _Tracker:
             return
         if np.median(np.linalg.norm(self.pts - self.kf_pts, axis=1)) < cfg.init_parallax_px * self.px:
             return
-        e, mask = cv2.findEssentialMat(self.kf_pts, self.pts, self.k, cv2.RANSAC, 0.999, cfg.ransac_px)
+        xa, xb = self._u(self.kf_pts), self._u(self.pts)
+        e, mask = cv2.findEssentialMat(xa, xb, self.k, cv2.RANSAC, 0.999, cfg.ransac_px)
         if e is None or e.shape[0] < 3:
             return
         e = e[:3]  # several solutions come stacked; the first is the best supported
-        n, r, tv, mask = cv2.recoverPose(e, self.kf_pts, self.pts, self.k, mask=mask)
-        if n < cfg.min_inliers or self._parallax(r, self.kf_pts, self.pts) < cfg.init_parallax_px * self.px:
+        n, r, tv, mask = cv2.recoverPose(e, xa, xb, self.k, mask=mask)
+        if n < cfg.min_inliers or self._parallax(r, xa, xb) < cfg.init_parallax_px * self.px:
             return  # mostly rotation so far: wait for more baseline
         p1 = np.hstack([r, tv.reshape(3, 1)])
         inl = mask.ravel() > 0
-        xyz, good, _, ang = self._triangulate(self.kfs[0], p1, self.kf_pts, self.pts)
+        xyz, good, _, ang = self._triangulate(self.kfs[0], p1, xa, xb)
         good &= inl
         if good.sum() < 2 * cfg.min_inliers:
             return  # mostly rotation so far: wait for more baseline
@@ -359,7 +372,7 @@ class _Tracker:
             else:
                 sel = np.array([k in pos for k in ids])
                 idx = [pos[int(k)] for k in ids[sel]]
-                pose = self._pnp(pts3[idx], pb[sel], p1)
+                pose = self._pnp(pts3[idx], self._u(pb[sel]), p1)
                 if pose is not None:
                     self._add_pose(tb, pose)
                 else:
@@ -381,9 +394,10 @@ class _Tracker:
             self._start(t, img)
             return
         prev_pose = self.seg_poses[-1]
+        uv = self._u(self.pts[has])
         ok, rvec, tvec, inl = cv2.solvePnPRansac(
             self.xyz[has],
-            self.pts[has],
+            uv,
             self.k,
             None,
             self.rvec.copy(),
@@ -400,7 +414,7 @@ class _Tracker:
             self._start(t, img)
             return
         inl = inl.ravel()
-        rvec, tvec = cv2.solvePnPRefineLM(self.xyz[has][inl], self.pts[has][inl], self.k, None, rvec, tvec)
+        rvec, tvec = cv2.solvePnPRefineLM(self.xyz[has][inl], uv[inl], self.k, None, rvec, tvec)
         self.rvec, self.tvec = rvec.ravel(), tvec.ravel()
         self.tracked.append(len(self.pts))
         self.inlier_ratio.append(n_inl / has.sum())
@@ -412,11 +426,11 @@ class _Tracker:
         r = cv2.Rodrigues(self.rvec)[0]
         pose = np.hstack([r, self.tvec.reshape(3, 1)])
         self._add_pose(t, pose)
-        self._count_pure_rotation(prev_pose, pose, self.prev_pts[keep], self.pts[keep])
+        self._count_pure_rotation(prev_pose, pose, self._u(self.prev_pts[keep]), self._u(self.pts[keep]))
         self._keep(keep)
         n3d = int((~np.isnan(self.xyz[:, 0])).sum())
         r_rel = pose[:, :3] @ self.kfs[-1][:, :3].T
-        parallax = self._parallax(r_rel, self.last_kf_pts, self.pts)
+        parallax = self._parallax(r_rel, self._u(self.last_kf_pts), self._u(self.pts))
         if parallax > cfg.kf_parallax_px * self.px or n3d < cfg.kf_min_points:
             self._keyframe(img, pose)
 
@@ -428,7 +442,7 @@ class _Tracker:
         else:
             sel = np.nonzero(np.isnan(self.xyz[:, 0]))[0]
         births = np.array(self.kfs)[self.kf_of[sel]]  # (n, 3, 4): each pending point's birth keyframe
-        xyz, good, bad, ang = self._triangulate(births, pose, self.kf_pts[sel], self.pts[sel])
+        xyz, good, bad, ang = self._triangulate(births, pose, self._u(self.kf_pts[sel]), self._u(self.pts[sel]))
         pending = np.isnan(self.xyz[sel, 0])
         # a mapped point is re-triangulated when its rays are now clearly wider apart (a better depth)
         better = good & (pending | (ang > self.cfg.retriangulate_gain * self.ray_deg[sel]))
@@ -440,56 +454,115 @@ class _Tracker:
         self._keep(~drop)
         self.kf_obs.append((self.tid.copy(), self.pts.copy()))
         self.kf_row.append(len(self.seg_t) - 1)
+        self.row_kf[-1], self.row_rel[-1] = len(self.kfs) - 1, np.hstack([np.eye(3), np.zeros((3, 1))])
         if self.cfg.ba_window >= 3:
+            self._update_map()
             self._local_ba()
         self.last_kf_pts = self.pts.copy()
         self._detect(img, kf_index=len(self.kfs) - 1)
         self.kf_obs[-1] = (self.tid.copy(), self.pts.copy())
 
-    def _local_ba(self) -> None:
-        """Refine the last `ba_window` keyframes and the live points they see; the oldest two stay fixed."""
-        first = max(0, len(self.kfs) - self.cfg.ba_window)
-        has = np.nonzero(~np.isnan(self.xyz[:, 0]))[0]
-        tids = self.tid[has]
+    def _update_map(self) -> None:
+        """Copy the live tracks' 3-D points into the map (which also keeps points whose tracks ended)."""
+        has = ~np.isnan(self.xyz[:, 0])
+        tid, xyz = self.tid[has], self.xyz[has]
+        found = np.zeros(len(tid), bool)
+        if len(self.map_tid):
+            pos = np.minimum(np.searchsorted(self.map_tid, tid), len(self.map_tid) - 1)
+            found = self.map_tid[pos] == tid
+            self.map_xyz[pos[found]] = xyz[found]
+        if (~found).any():
+            t_all = np.concatenate([self.map_tid, tid[~found]])
+            order = np.argsort(t_all, kind="stable")
+            self.map_tid, self.map_xyz = t_all[order], np.vstack([self.map_xyz, xyz[~found]])[order]
+
+    def _adjust(self, first: int, k1: float, iterations: int) -> _Adjusted | None:
+        """Bundle-adjust keyframes `first`… and the map points they see at least twice, observations undistorted
+        with `k1`; the oldest two keyframes stay fixed (they hold position, orientation and scale)."""
+        n_fixed = 2
+        if len(self.kfs) - first <= n_fixed or not len(self.map_tid):
+            return None
         cam_idx, pt_idx, uv = [], [], []
         for c, j in enumerate(range(first, len(self.kfs))):
             ids, pix = self.kf_obs[j]
-            pos = np.minimum(np.searchsorted(ids, tids), len(ids) - 1)
-            found = np.nonzero(ids[pos] == tids)[0]
+            pos = np.minimum(np.searchsorted(self.map_tid, ids), len(self.map_tid) - 1)
+            found = np.nonzero(self.map_tid[pos] == ids)[0]
             cam_idx.append(np.full(len(found), c))
-            pt_idx.append(found)
-            uv.append(pix[pos[found]])
-        cam_idx, pt_idx, uv = np.concatenate(cam_idx), np.concatenate(pt_idx), np.concatenate(uv).astype(np.float64)
-        n_fixed = 1
-        n_obs = np.bincount(pt_idx, minlength=len(has))
-        n_free = np.bincount(pt_idx[cam_idx >= n_fixed], minlength=len(has))
+            pt_idx.append(pos[found])
+            uv.append(pix[found])
+        cam_idx, pt_idx, uv = np.concatenate(cam_idx), np.concatenate(pt_idx), self._u(np.concatenate(uv), k1)
+        n_obs = np.bincount(pt_idx, minlength=len(self.map_tid))
+        n_free = np.bincount(pt_idx[cam_idx >= n_fixed], minlength=len(self.map_tid))
         use = (n_obs >= 2) & (n_free >= 1)
         if use.sum() < self.cfg.min_inliers:
-            return
-        remap = np.full(len(has), -1)
+            return None
+        remap = np.full(len(use), -1)
         remap[use] = np.arange(use.sum())
         o = use[pt_idx]
         cams = np.array(self.kfs[first:])
         cams, pts, err = bundle_adjust(
-            cams, self.xyz[has[use]], cam_idx[o], remap[pt_idx[o]], uv[o], self.k, n_fixed, self.cfg.ba_iterations
+            cams, self.map_xyz[use], cam_idx[o], remap[pt_idx[o]], uv[o], self.k, n_fixed, iterations
         )
-        # one fixed keyframe leaves the scale free: restore the distance between the window's first two
-        c0, c1_old, c1 = _centre(cams[0]), _centre(self.kfs[first + 1]), _centre(cams[1])
-        scale = np.linalg.norm(c1_old - c0) / max(np.linalg.norm(c1 - c0), 1e-12)
-        for c in range(1, len(cams)):
-            cams[c, :, 3] = -cams[c, :, :3] @ (c0 + scale * (_centre(cams[c]) - c0))
-        pts = c0 + scale * (pts - c0)
-        self.xyz[has[use]] = pts
-        for c, j in enumerate(range(first, len(self.kfs))):
-            if c >= n_fixed:
-                self.kfs[j] = cams[c]
-                self.seg_poses[self.kf_row[j]] = cams[c]
-        self.rvec, self.tvec = cv2.Rodrigues(cams[-1][:, :3])[0].ravel(), cams[-1][:, 3].copy()
-        # points that still disagree after adjustment are dropped with their tracks
-        bad_pts = np.zeros(len(self.pts), bool)
-        bad = err > 2 * self.cfg.reproj_max_px
-        bad_pts[has[use][remap[pt_idx[o]][bad]]] = True
-        self._keep(~bad_pts)
+        e = np.minimum(err, 10.0)  # an observation that fell behind a camera counts as a 10 px error
+        cost = float(np.where(e <= 1.5, 0.5 * e**2, 1.5 * (e - 0.75)).sum())
+        bad = np.zeros(len(use), bool)
+        bad[np.nonzero(use)[0][remap[pt_idx[o]][err > 2 * self.cfg.reproj_max_px]]] = True
+        return _Adjusted(first, cams, np.nonzero(use)[0], pts, bad, cost)
+
+    def _apply(self, a: _Adjusted) -> None:
+        """Take an adjustment's keyframes and points; points that still disagree leave the map with their tracks."""
+        self.map_xyz[a.points] = a.xyz
+        for c, j in enumerate(range(a.first, len(self.kfs))):
+            self.kfs[j] = a.cams[c]
+        self.rvec, self.tvec = cv2.Rodrigues(a.cams[-1][:, :3])[0].ravel(), a.cams[-1][:, 3].copy()
+        pos = np.minimum(np.searchsorted(self.map_tid, self.tid), len(self.map_tid) - 1)
+        live = (self.map_tid[pos] == self.tid) & ~np.isnan(self.xyz[:, 0])
+        self.xyz[live] = self.map_xyz[pos[live]]
+        self._keep(~(live & a.bad[pos]))
+        self.map_tid, self.map_xyz = self.map_tid[~a.bad], self.map_xyz[~a.bad]
+
+    def _local_ba(self) -> None:
+        """Refine the last `ba_window` keyframes; at keyframe `calib_keyframes` first estimate k1 over all of them."""
+        cfg = self.cfg
+        n = len(self.kfs)
+        if cfg.calibrate_k1 and n == cfg.calib_keyframes:
+            self._calibrate()
+        first = max(0, n - cfg.ba_window)
+        if cfg.calibrate_k1 and n < cfg.calib_keyframes:
+            first_kept = 0  # keep every point until the calibration has used them
+        else:
+            first_kept = first
+        seen = np.unique(np.concatenate([self.kf_obs[j][0] for j in range(first_kept, n)]))
+        keep = np.isin(self.map_tid, seen, assume_unique=True)
+        self.map_tid, self.map_xyz = self.map_tid[keep], self.map_xyz[keep]
+        a = self._adjust(first, self.k1, cfg.ba_iterations)
+        if a is not None:
+            self._apply(a)
+
+    def _calibrate(self) -> None:
+        """Estimate the radial distortion k1 from the keyframes so far: the bundle-adjustment cost at five values
+        `calib_step` apart around the current one, a parabola through the best three, the adjustment at its vertex.
+
+        Why: a focal length or distortion that is slightly off cannot be absorbed by rotation, so in turns it
+        shows up as scale drift (KITTI's rectified frames keep a small residual distortion, k1 ≈ 0.02).
+        """
+        cfg = self.cfg
+        ks = self.k1 + cfg.calib_step * np.arange(-2, 3)
+        runs = [self._adjust(0, float(k), cfg.calib_iterations) for k in ks]
+        if any(r is None for r in runs):
+            return
+        costs = np.array([r.cost for r in runs])
+        i = int(np.clip(np.argmin(costs), 1, len(ks) - 2))
+        c0, c1, c2 = costs[i - 1 : i + 2]
+        curv = c0 - 2 * c1 + c2
+        k1 = ks[i] + (0.5 * cfg.calib_step * (c0 - c2) / curv if curv > 0 else 0.0)
+        k1 = float(np.clip(k1, ks[0], ks[-1]))
+        best = self._adjust(0, k1, cfg.calib_iterations)
+        if best is None or best.cost > costs.min():
+            k1, best = float(ks[np.argmin(costs)]), runs[int(np.argmin(costs))]
+        self.k1 = k1
+        self.k1_found.append(k1)
+        self._apply(best)
 
     # ------------------------------------------------------------------ geometry helpers
     def _triangulate(
@@ -544,6 +617,15 @@ class _Tracker:
         rv, tv = cv2.solvePnPRefineLM(xyz[inl], uv[inl], self.k, None, rv, tv)
         return np.hstack([cv2.Rodrigues(rv)[0], tv.reshape(3, 1)])
 
+    def _u(self, x: np.ndarray, k1: float | None = None) -> np.ndarray:
+        """Image pixels (N, 2) → the pixels of a distortion-free camera with the same K (radial k1)."""
+        k1 = self.k1 if k1 is None else k1
+        x = np.asarray(x, np.float64).reshape(-1, 2)
+        if k1 == 0.0 or len(x) == 0:
+            return x
+        d = np.array([k1, 0.0, 0.0, 0.0])
+        return cv2.undistortPoints(x.reshape(-1, 1, 2), self.k, d, P=self.k).reshape(-1, 2)
+
     def _parallax(self, r_rel: np.ndarray, xa: np.ndarray, xb: np.ndarray) -> float:
         """Median image motion from xa to xb that the rotation r_rel (b ← a) does not explain (pixels)."""
         if len(xa) == 0:
@@ -552,8 +634,18 @@ class _Tracker:
         return float(np.median(np.linalg.norm(h[:, :2] / h[:, 2:3] - xb, axis=1)))
 
     def _add_pose(self, t: float, pose: np.ndarray) -> None:
+        """Record a row; its pose is kept relative to the last keyframe, so it follows that keyframe's adjustment."""
         self.seg_t.append(float(t))
         self.seg_poses.append(pose.astype(np.float64))
+        ref = len(self.kfs) - 1
+        self.row_kf.append(ref)
+        self.row_rel.append(_compose(pose, _inv_w2c(self.kfs[ref])))
+
+    def _final_poses(self) -> list[np.ndarray]:
+        """World-to-camera 3×4 of every row: its relative pose applied to its keyframe as last adjusted."""
+        if not self.row_kf:
+            return self.seg_poses
+        return [_compose(rel, self.kfs[j]) for rel, j in zip(self.row_rel, self.row_kf, strict=True)]
 
     def _count_pure_rotation(self, pa: np.ndarray, pb: np.ndarray, xa: np.ndarray, xb: np.ndarray) -> None:
         """A frame that turns but whose tracks move only as the rotation explains (no parallax)."""
@@ -561,6 +653,29 @@ class _Tracker:
         angle = np.degrees(np.arccos(np.clip((np.trace(r_rel) - 1) / 2, -1, 1)))
         if angle >= self.cfg.pure_rotation_deg and len(xa) and self._parallax(r_rel, xa, xb) < 0.5:
             self.n_pure_rotation += 1
+
+
+@dataclass
+class _Adjusted:
+    """One bundle adjustment's outcome: keyframes `first`… (world-to-camera 3×4), the map rows it moved and their
+    new positions, map rows that still disagree, and the robust cost (pixels², Huber 1.5 px)."""
+
+    first: int
+    cams: np.ndarray
+    points: np.ndarray
+    xyz: np.ndarray
+    bad: np.ndarray
+    cost: float
+
+
+def _inv_w2c(p: np.ndarray) -> np.ndarray:
+    """Inverse of a rigid 3×4 [R | t]."""
+    return np.hstack([p[:, :3].T, (-p[:, :3].T @ p[:, 3])[:, None]])
+
+
+def _compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """3×4 rigid transforms: a ∘ b (apply b first)."""
+    return np.hstack([a[:, :3] @ b[:, :3], (a[:, :3] @ b[:, 3] + a[:, 3])[:, None]])
 
 
 def _centre(p: np.ndarray) -> np.ndarray:
