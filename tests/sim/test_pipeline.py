@@ -12,9 +12,9 @@ import pytest
 from citywalker.sim.annotate import Annotator, WindowDepth
 from citywalker.sim.camera import camera_pose
 from citywalker.sim.meshes import STATIC_FLOATS, MeshBuilder
-from citywalker.sim.pipeline import View, record_views
+from citywalker.sim.pipeline import VideoSpec, View, record_video, record_views
 from citywalker.sim.recorder import WalkJob, record_walks
-from citywalker.sim.video_out import open_video
+from citywalker.sim.video_out import join_segments, open_video
 
 
 class _Frames:
@@ -138,3 +138,47 @@ def test_recording_is_deterministic(tmp_path):
         assert (outs[0] / rel).read_bytes() == (outs[1] / rel).read_bytes(), rel
     rows = [json.loads(x) for x in (outs[0] / "annotations/walk_9_0000.jsonl").read_text().splitlines()]
     assert len(rows) == 45
+
+
+def test_joined_segments_play_as_one_video(tmp_path):
+    """Segments encoded separately and joined: every frame once, in order, at i / fps, as encoded."""
+    yy, xx = np.mgrid[0:48, 0:64]
+    base = np.stack([xx, yy, (xx + yy) // 2], axis=2)
+    frames = [(base + 8 * i).astype(np.uint8) for i in range(17)]
+    parts = []
+    for j, first in enumerate(range(0, 17, 6)):  # 6 + 6 + 5 frames
+        parts.append(tmp_path / f"part{j}.mp4")
+        with open_video(parts[-1], 64, 48, 10, crf=0) as w:
+            for f in frames[first : first + 6]:
+                w.write(f)
+    assert join_segments(parts, tmp_path / "v.mp4") == 17
+    with av.open(str(tmp_path / "v.mp4")) as c:
+        decoded = list(c.decode(video=0))
+    assert [float(fr.time) for fr in decoded] == pytest.approx([i / 10 for i in range(17)])
+    err = [np.abs(fr.to_ndarray(format="rgb24").astype(int) - f).mean() for fr, f in zip(decoded, frames, strict=True)]
+    assert max(err) < 3
+    with pytest.raises(ValueError, match="other settings"):
+        other = tmp_path / "other.mp4"
+        with open_video(other, 32, 48, 10, crf=0) as w:
+            w.write(np.zeros((48, 32, 3), np.uint8))
+        join_segments([parts[0], other], tmp_path / "bad.mp4")
+    assert not (tmp_path / "bad.mp4").exists()
+
+
+def test_render_processes_record_what_one_process_records(env, tmp_path):
+    """Segments drawn by two render processes (each rebuilding the city from its config) give the same video
+    bytes and annotation rows as one process drawing them all; the frames are those `record_views` renders."""
+    c = env.cfg.camera
+    spec = VideoSpec(env.cfg, fps=10)
+    one = record_video(tmp_path / "one.mp4", spec, _walk_views(env, 10), 4, 1, (env.renderer, Annotator(env.world)))
+    two = record_video(tmp_path / "two.mp4", spec, list(_walk_views(env, 10)), 4, processes=2)
+    assert (tmp_path / "one.mp4").read_bytes() == (tmp_path / "two.mp4").read_bytes()
+    assert one == two and len(one) == 5
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["one.mp4", "two.mp4"]  # no segment files left
+    drawn = [
+        env.renderer.render(v.pose, env.intrinsics, c.width, c.height, v.t, v.people) for v in _walk_views(env, 10)
+    ]
+    with av.open(str(tmp_path / "two.mp4")) as cont:
+        got = [fr.to_ndarray(format="rgb24") for fr in cont.decode(video=0)]
+    assert len(got) == 10
+    assert max(np.abs(g.astype(int) - d).mean() for g, d in zip(got, drawn, strict=True)) < 4  # H.264 at crf 23

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path as FsPath
@@ -26,7 +27,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from citywalker.atomic import atomic_write_json, atomic_write_text
+from citywalker.atomic import atomic_path, atomic_write_json, atomic_write_text
 from citywalker.config import to_dict
 from citywalker.dataset.format import ClipRecord, DatasetInfo, DatasetWriter, Intrinsics
 from citywalker.sim.annotate import Annotator
@@ -35,7 +36,7 @@ from citywalker.sim.config import CameraConfig, LookConfig, SimConfig
 from citywalker.sim.crowd import Crowd, lerp_instances
 from citywalker.sim.drivers import CarDriver, HeadRig, PathFollower
 from citywalker.sim.gps import GpsModel, gps_csv
-from citywalker.sim.pipeline import View, record_views
+from citywalker.sim.pipeline import VideoSpec, View, record_video, record_views
 from citywalker.sim.planner import SCENARIOS, Path, RoutePlanner
 from citywalker.sim.renderer import Renderer
 from citywalker.sim.textures import load as load_textures
@@ -47,13 +48,18 @@ WALK_SPEED = (1.15, 1.5)
 EYE_HEIGHT = (1.55, 1.72)
 CAR_HEIGHT_M = 1.35
 CROWD_HZ = 10.0
+SEGMENT_S = 2.0  # walking videos are encoded in segments this long (one key-frame interval), in parallel
 
 
 @dataclass
 class Scene:
-    """A city with its planner, crowd, renderer and annotator: built once, used for many frames."""
+    """A city with its planner, crowd, renderer and annotator: built once, used for many frames.
+
+    `render=False` leaves out the renderer and annotator (None), for a simulation whose frames other processes
+    draw."""
 
     cfg: SimConfig
+    render: bool = True
     world: World = field(init=False)
     planner: RoutePlanner = field(init=False)
     crowd: Crowd = field(init=False)
@@ -64,11 +70,16 @@ class Scene:
         self.world = World.generate(self.cfg.city, self.cfg.seed)
         self.planner = RoutePlanner(self.world)
         self.crowd = Crowd(self.world, self.planner, 0.1)
-        self.renderer = Renderer(self.world, self.cfg.look, load_textures(self.cfg.look.textures, self.cfg.seed))
-        self.annotator = Annotator(self.world)
+        if self.render:
+            textures = load_textures(self.cfg.look.textures, self.cfg.seed)
+            self.renderer = Renderer(self.world, self.cfg.look, textures)
+            self.annotator = Annotator(self.world)
+        else:
+            self.renderer = self.annotator = None  # type: ignore[assignment]
 
     def close(self) -> None:
-        self.renderer.release()
+        if self.renderer is not None:
+            self.renderer.release()
 
 
 def random_look(rng: np.random.Generator, textures: str = "procedural") -> LookConfig:
@@ -131,6 +142,8 @@ class WalkJob:
     driving_fraction: float = 0.0
     pedestrians: tuple[int, int] = (20, 220)
     textures: str = "procedural"
+    processes: int = field(default_factory=lambda: min(os.cpu_count() or 1, 8))
+    """render processes per video (the frames and bytes are the same for any number; 1 = draw in this one)"""
 
     def videos(self) -> list[dict[str, Any]]:
         """The planned videos: stem, kind (walk | drive), duration and seed of each, drawn from `seed`."""
@@ -193,7 +206,7 @@ def record_walk_video(job: WalkJob, spec: dict[str, Any], progress: bool = True)
     cam = CameraConfig(width=job.width, height=job.height, hfov_deg=job.hfov_deg, height_m=1.6)
     cfg = SimConfig(seed=city_seed, camera=cam, look=random_look(rng, job.textures), pedestrians=n_peds)
     cfg.validate()
-    scene = Scene(cfg)
+    scene = Scene(cfg, render=job.processes == 1)
     world, crowd = scene.world, scene.crowd
     k = intrinsics_of(cam)
     dt = 1.0 / job.fps
@@ -248,8 +261,10 @@ def record_walk_video(job: WalkJob, spec: dict[str, Any], progress: bool = True)
             yield View(t, pose, people, True, np.array(agent_xy, dtype=np.float64))
 
     try:
-        with open_video(video, job.width, job.height, job.fps) as writer:
-            rows = record_views(scene.renderer, scene.annotator, k, job.width, job.height, views(), writer)
+        with atomic_path(video) as tmp:
+            segment = int(round(SEGMENT_S * job.fps))
+            draw = (scene.renderer, scene.annotator) if job.processes == 1 else None
+            rows = record_video(tmp, VideoSpec(cfg, job.fps), views(), segment, job.processes, draw)
             write_tum(out / "gt" / f"{stem}.tum", Trajectory(np.array(times), np.array(poses)))
             atomic_write_text(out / "annotations" / f"{stem}.jsonl", "".join(json.dumps(r) + "\n" for r in rows))
             atomic_write_json(out / "videos" / f"{stem}.intrinsics.json", intrinsics_json(k))

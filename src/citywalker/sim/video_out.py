@@ -2,6 +2,8 @@
 
 Frames are encoded on the writer's own thread (PyAV converts and encodes without holding the GIL), so the
 caller renders the next frame meanwhile; the bitstream is the same as encoding in the caller's thread.
+`join_segments` puts videos encoded separately (each starting on a key frame, with the same encoder settings)
+one after the other in one file without re-encoding: segments of one video can be encoded in parallel.
 """
 
 from __future__ import annotations
@@ -9,7 +11,7 @@ from __future__ import annotations
 import contextlib
 import queue
 import threading
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from fractions import Fraction
 from pathlib import Path
 
@@ -100,3 +102,49 @@ def open_video(path: str | Path, width: int, height: int, fps: int, **kw) -> Ite
             yield w
         finally:
             w.close()
+
+
+def join_segments(parts: Sequence[Path], path: str | Path) -> int:
+    """Write the videos `parts` (made by `VideoWriter` with one frame rate and encoder settings) one after the
+    other into `path`, atomically, copying their packets; frame j of part i keeps its place after all frames of
+    the parts before. Returns the number of frames.
+
+    Packets are not re-encoded, so every part must begin on a key frame (a new encoder does) and carry the same
+    codec parameters (SPS/PPS); a part that does not is named in the error.
+    """
+    import av
+
+    if not parts:
+        raise ValueError(f"{path}: no video segments to join")
+    frames = 0
+    with atomic_path(path) as tmp:
+        out = av.open(str(tmp), mode="w")
+        try:
+            ostream = None
+            extradata = None
+            for part in parts:
+                with av.open(str(part)) as src:
+                    s = src.streams.video[0]
+                    if ostream is None:
+                        ostream, extradata = out.add_stream_from_template(s), s.codec_context.extradata
+                        fps = s.average_rate
+                    elif s.codec_context.extradata != extradata or s.average_rate != fps:
+                        raise ValueError(f"{part}: encoded with other settings than {parts[0]}; cannot join")
+                    shift = None
+                    n = 0
+                    for packet in src.demux(s):
+                        if packet.size == 0:
+                            continue  # the demuxer's end marker
+                        if shift is None:
+                            if not packet.is_keyframe:
+                                raise ValueError(f"{part}: does not begin on a key frame; cannot join")
+                            shift = int(round(frames / fps / s.time_base))  # exact: time base 1/(k * fps)
+                        packet.pts += shift
+                        packet.dts += shift
+                        packet.stream = ostream
+                        out.mux(packet)
+                        n += 1
+                    frames += n
+        finally:
+            out.close()
+    return frames
