@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -182,3 +183,12 @@ def test_render_processes_record_what_one_process_records(env, tmp_path):
         got = [fr.to_ndarray(format="rgb24") for fr in cont.decode(video=0)]
     assert len(got) == 10
     assert max(np.abs(g.astype(int) - d).mean() for g, d in zip(got, drawn, strict=True)) < 4  # H.264 at crf 23
+
+
+def test_a_failing_render_process_is_reported(env, tmp_path):
+    """An error inside a render process (here: an odd frame width H.264 cannot take) reaches the caller, and no
+    video is left behind."""
+    cfg = dataclasses.replace(env.cfg, camera=dataclasses.replace(env.cfg.camera, width=321))
+    with pytest.raises(RuntimeError, match="even frame sizes"):
+        record_video(tmp_path / "v.mp4", VideoSpec(cfg, fps=10), list(_walk_views(env, 3)), 2, processes=2)
+    assert list(tmp_path.iterdir()) == []

@@ -127,21 +127,27 @@ class CrowdClock:
 # ------------------------------------------------------------------------------------------------ walks
 
 
-@dataclass
-class WalkJob:
-    """What `citywalker sim record-walks` records."""
+@dataclass(kw_only=True)
+class VideoJob:
+    """What both recorders take: where to write, the seed everything is drawn from, and the rendered video."""
 
     out: FsPath
-    hours: float
     seed: int = 0
     width: int = 640
     height: int = 360
     fps: int = 30
     hfov_deg: float = CameraConfig().hfov_deg
+    textures: str = "procedural"
+
+
+@dataclass(kw_only=True)
+class WalkJob(VideoJob):
+    """What `citywalker sim record-walks` records."""
+
+    hours: float
     clip_minutes: float = 10.0
     driving_fraction: float = 0.0
     pedestrians: tuple[int, int] = (20, 220)
-    textures: str = "procedural"
     processes: int = field(default_factory=lambda: min(os.cpu_count() or 1, 8))
     """render processes per video (the frames and bytes are the same for any number; 1 = draw in this one)"""
 
@@ -312,24 +318,18 @@ def assign_splits(n: int, splits: list[tuple[str, float]], seed: int) -> list[st
     return [names[int(i)] for i in np.argsort(perm)]
 
 
-@dataclass
-class ExpertJob:
+@dataclass(kw_only=True)
+class ExpertJob(VideoJob):
     """What `citywalker sim record-expert` records."""
 
-    out: FsPath
     clips: int = 12
-    seed: int = 0
     splits: str = "train=0.7,val=0.1,test=0.2"
-    width: int = 640
-    height: int = 360
     fps: int = 15
     pose_hz: float = 5.0
     camera_height_m: float = 0.5
-    hfov_deg: float = CameraConfig().hfov_deg
     speed_mps: float = 1.1
     clips_per_city: int = 6
     pedestrians: tuple[int, int] = (30, 200)
-    textures: str = "procedural"
 
     def validate(self) -> None:
         ratio = self.fps / self.pose_hz
