@@ -5,16 +5,18 @@ Usage: PYTHONPATH=src python bench/sim_throughput.py [--threads 1] [--record-sec
 baseline measured in the same run is a plain textured city block drawn with no pedestrians, no sky pass and no
 readback.
 
-The recording runs in a child process: one `--record-seconds` walking video at 640×360, 30 fps, as `citywalker
-sim record-walks` records it (`--record-processes` render processes, default one per core), timed end to end
-(`record_wall_s`; `record_setup_s` of it builds the city and crowd before the first frame), with its CPU time
-over all threads and processes (`record_cpu_s`, per frame `record_cpu_ms_per_frame`), the real-time factor
-(video seconds per wall second) and the machine's 1-minute load average before and after. The 10-minute estimate
-is setup + the measured wall time per frame × 18000. Same-run baselines: the same video recorded by one process
-drawing every frame itself (`record_1proc_*`, the recording before render processes; `--record-threads`
-rasteriser threads, default one per core; skipped with `--no-baseline-recording`), and that child rendering
-frames of the city with nothing else running (`record_baseline_render_fps`: no crowd, annotations or encoding).
-The machine is shared, so wall times vary with other jobs; CPU per frame is the steadier number.
+The recording runs in a child process: one `--record-seconds` walking video at 640×360, 30 fps, as `citywalker sim
+record-walks` records it (`--record-processes` render processes, default one per core), timed end to end
+(`record_wall_s`; `record_setup_s` of it builds the city and crowd before the first frame), with its CPU time over
+all threads and processes (`record_cpu_s`, per frame `record_cpu_ms_per_frame`), the real-time factor (video seconds
+per wall second) and the machine's 1-minute load average before and after. The 10-minute estimate is setup + the
+measured wall time per frame × 18000; `*_10min_all_cores_s` is what it would be with every core to itself and kept
+busy: CPU per frame (setup included) × 18000 / cores, a lower bound reached only with idle, fully used cores.
+Same-run baselines: the same video recorded by one process drawing every frame itself (`record_1proc_*`, the
+recording before render processes; `--record-threads` rasteriser threads, default one per core; skipped with
+`--no-baseline-recording`), and that child rendering frames of the city with nothing else running
+(`record_baseline_render_fps`: no crowd, annotations or encoding). The machine is shared, so wall times vary with
+other jobs; CPU per frame is the steadier number.
 Goals: ≥ 60 fps at 320×240 and ≥ 30 at 640×360; a 10-minute walking video recorded in under 5 minutes.
 """
 
@@ -193,6 +195,8 @@ def main() -> int:
         out[f"{name}_realtime_factor"] = round(args.record_seconds / dt, 2)
         out[f"{name}_load_avg"] = rec["load"]
         out[f"{name}_10min_estimate_s"] = round(rec["setup_s"] + per_frame * 600 * 30, 1)
+        cpu_frame = rec["cpu_s"] / rec["frames"]
+        out[f"{name}_10min_all_cores_s"] = round(cpu_frame * 600 * 30 / (os.cpu_count() or 1), 1)
         if render_frames:
             out["record_baseline_render_fps"] = round(rec["render_fps"], 1)
     out["goals"] = {
