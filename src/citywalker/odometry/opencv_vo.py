@@ -97,10 +97,12 @@ class OpenCVVOConfig:
     pure_rotation_deg: float = 0.5
     refine_to_keyframe: bool = True
     refine_max_px: float = 2.0
-    retriangulate: bool = True
+    retriangulate: bool = False
     retriangulate_gain: float = 1.5
     ba_window: int = 6
     ba_iterations: int = 5
+    ba_every: int = 1
+    ba_min_obs: int = 2
     k1: float = 0.0
     calibrate_k1: bool = True
     calib_keyframes: int = 12
@@ -457,7 +459,8 @@ class _Tracker:
         self.row_kf[-1], self.row_rel[-1] = len(self.kfs) - 1, np.hstack([np.eye(3), np.zeros((3, 1))])
         if self.cfg.ba_window >= 3:
             self._update_map()
-            self._local_ba()
+            if len(self.kfs) % self.cfg.ba_every == 0 or len(self.kfs) == self.cfg.calib_keyframes:
+                self._local_ba()
         self.last_kf_pts = self.pts.copy()
         self._detect(img, kf_index=len(self.kfs) - 1)
         self.kf_obs[-1] = (self.tid.copy(), self.pts.copy())
@@ -477,8 +480,8 @@ class _Tracker:
             self.map_tid, self.map_xyz = t_all[order], np.vstack([self.map_xyz, xyz[~found]])[order]
 
     def _adjust(self, first: int, k1: float, iterations: int) -> _Adjusted | None:
-        """Bundle-adjust keyframes `first`… and the map points they see at least twice, observations undistorted
-        with `k1`; the oldest two keyframes stay fixed (they hold position, orientation and scale)."""
+        """Bundle-adjust keyframes `first`… and the map points they see at least `ba_min_obs` times, observations
+        undistorted with `k1`; the oldest two keyframes stay fixed (they hold position, orientation and scale)."""
         n_fixed = 2
         if len(self.kfs) - first <= n_fixed or not len(self.map_tid):
             return None
@@ -493,7 +496,7 @@ class _Tracker:
         cam_idx, pt_idx, uv = np.concatenate(cam_idx), np.concatenate(pt_idx), self._u(np.concatenate(uv), k1)
         n_obs = np.bincount(pt_idx, minlength=len(self.map_tid))
         n_free = np.bincount(pt_idx[cam_idx >= n_fixed], minlength=len(self.map_tid))
-        use = (n_obs >= 2) & (n_free >= 1)
+        use = (n_obs >= self.cfg.ba_min_obs) & (n_free >= 1)
         if use.sum() < self.cfg.min_inliers:
             return None
         remap = np.full(len(use), -1)
