@@ -14,7 +14,7 @@ from citywalker.sim.annotate import Annotator, WindowDepth
 from citywalker.sim.camera import camera_pose
 from citywalker.sim.meshes import STATIC_FLOATS, MeshBuilder
 from citywalker.sim.pipeline import VideoSpec, View, record_video, record_views
-from citywalker.sim.recorder import WalkJob, record_walks
+from citywalker.sim.recorder import PARALLEL_MIN_S, WalkJob, record_walks
 from citywalker.sim.video_out import join_segments, open_video
 
 
@@ -129,16 +129,19 @@ def test_writer_rejects_a_wrong_frame_and_leaves_no_file(tmp_path):
 
 @pytest.mark.slow
 def test_recording_is_deterministic(tmp_path):
-    """The same job twice: identical videos (the encoded bytes), poses and annotations."""
+    """The same job twice, drawn by this process and then by two render processes: identical videos (the encoded
+    bytes), poses and annotations."""
     outs = []
-    for name in ("a", "b"):
-        job = WalkJob(out=tmp_path / name, hours=1.5 / 3600, seed=9, width=160, height=96, clip_minutes=0.025)
-        record_walks(job, progress=False)
+    for name, processes in (("a", 1), ("b", 2)):
+        kw = dict(hours=PARALLEL_MIN_S / 3600, clip_minutes=PARALLEL_MIN_S / 60, processes=processes)
+        record_walks(WalkJob(out=tmp_path / name, seed=9, width=160, height=96, **kw), progress=False)
         outs.append(tmp_path / name)
     for rel in ("videos/walk_9_0000.mp4", "gt/walk_9_0000.tum", "annotations/walk_9_0000.jsonl"):
         assert (outs[0] / rel).read_bytes() == (outs[1] / rel).read_bytes(), rel
     rows = [json.loads(x) for x in (outs[0] / "annotations/walk_9_0000.jsonl").read_text().splitlines()]
-    assert len(rows) == 45
+    assert len(rows) == 30 * PARALLEL_MIN_S
+    with av.open(str(outs[1] / "videos/walk_9_0000.mp4")) as c:
+        assert c.streams.video[0].frames == 30 * PARALLEL_MIN_S
 
 
 def test_joined_segments_play_as_one_video(tmp_path):

@@ -49,6 +49,7 @@ EYE_HEIGHT = (1.55, 1.72)
 CAR_HEIGHT_M = 1.35
 CROWD_HZ = 10.0
 SEGMENT_S = 2.0  # walking videos are encoded in segments this long (one key-frame interval), in parallel
+PARALLEL_MIN_S = 10.0  # shorter videos are drawn in the calling process: render processes take ~2 s to start
 
 
 @dataclass
@@ -149,7 +150,8 @@ class WalkJob(VideoJob):
     driving_fraction: float = 0.0
     pedestrians: tuple[int, int] = (20, 220)
     processes: int = field(default_factory=lambda: min(os.cpu_count() or 1, 8))
-    """render processes per video (the frames and bytes are the same for any number; 1 = draw in this one)"""
+    """render processes per video of at least PARALLEL_MIN_S (the frames and bytes are the same for any number;
+    1 = draw in this one)"""
 
     def videos(self) -> list[dict[str, Any]]:
         """The planned videos: stem, kind (walk | drive), duration and seed of each, drawn from `seed`."""
@@ -212,7 +214,8 @@ def record_walk_video(job: WalkJob, spec: dict[str, Any], progress: bool = True)
     cam = CameraConfig(width=job.width, height=job.height, hfov_deg=job.hfov_deg, height_m=1.6)
     cfg = SimConfig(seed=city_seed, camera=cam, look=random_look(rng, job.textures), pedestrians=n_peds)
     cfg.validate()
-    scene = Scene(cfg, render=job.processes == 1)
+    processes = job.processes if spec["duration_s"] >= PARALLEL_MIN_S else 1
+    scene = Scene(cfg, render=processes == 1)
     world, crowd = scene.world, scene.crowd
     k = intrinsics_of(cam)
     dt = 1.0 / job.fps
@@ -269,8 +272,8 @@ def record_walk_video(job: WalkJob, spec: dict[str, Any], progress: bool = True)
     try:
         with atomic_path(video) as tmp:
             segment = int(round(SEGMENT_S * job.fps))
-            draw = (scene.renderer, scene.annotator) if job.processes == 1 else None
-            rows = record_video(tmp, VideoSpec(cfg, job.fps), views(), segment, job.processes, draw)
+            draw = (scene.renderer, scene.annotator) if processes == 1 else None
+            rows = record_video(tmp, VideoSpec(cfg, job.fps), views(), segment, processes, draw)
             write_tum(out / "gt" / f"{stem}.tum", Trajectory(np.array(times), np.array(poses)))
             atomic_write_text(out / "annotations" / f"{stem}.jsonl", "".join(json.dumps(r) + "\n" for r in rows))
             atomic_write_json(out / "videos" / f"{stem}.intrinsics.json", intrinsics_json(k))
