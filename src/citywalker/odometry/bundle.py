@@ -87,7 +87,8 @@ def bundle_adjust(
 
     def per_point(x: np.ndarray) -> np.ndarray:
         """Sum (K, d) per-observation terms by point → (N, d)."""
-        return np.stack([np.bincount(pt_idx, x[:, e], n) for e in range(x.shape[1])], axis=1)
+        d = x.shape[1]
+        return np.bincount((pt_idx[:, None] * d + np.arange(d)).ravel(), x.ravel(), n * d).reshape(n, d)
 
     # the Schur complement is built from pairs of observations of one point by two free cameras (no dense W:
     # large matrix products would start BLAS threads, which on a busy machine cost more than they save)

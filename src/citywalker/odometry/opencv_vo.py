@@ -84,7 +84,7 @@ class OpenCVVOConfig:
     pnp_px: float = 2.0
     reproj_max_px: float = 2.0
     init_parallax_px: float = 6.0
-    kf_parallax_px: float = 8.0
+    kf_parallax_px: float = 12.0
     kf_min_points: int = 150
     min_angle_deg: float = 1.0
     min_inliers: int = 30
@@ -428,11 +428,12 @@ class _Tracker:
         r = cv2.Rodrigues(self.rvec)[0]
         pose = np.hstack([r, self.tvec.reshape(3, 1)])
         self._add_pose(t, pose)
-        self._count_pure_rotation(prev_pose, pose, self._u(self.prev_pts[keep]), self._u(self.pts[keep]))
+        # the two decisions below read raw pixels: the distortion moves both ends of a short track alike
+        self._count_pure_rotation(prev_pose, pose, self.prev_pts[keep], self.pts[keep])
         self._keep(keep)
         n3d = int((~np.isnan(self.xyz[:, 0])).sum())
         r_rel = pose[:, :3] @ self.kfs[-1][:, :3].T
-        parallax = self._parallax(r_rel, self._u(self.last_kf_pts), self._u(self.pts))
+        parallax = self._parallax(r_rel, self.last_kf_pts, self.pts)
         if parallax > cfg.kf_parallax_px * self.px or n3d < cfg.kf_min_points:
             self._keyframe(img, pose)
 
