@@ -131,34 +131,38 @@ def _render_process(spec: VideoSpec, folder: Path, tasks, results) -> None:
 
 
 class _Pool:
-    """Render processes fed through a bounded queue (the simulation runs at most a few segments ahead)."""
+    """Up to `processes` render processes fed through a bounded queue (the simulation runs at most a few segments
+    ahead); one is started per segment handed out until there are `processes`, so a short video starts fewer."""
 
     def __init__(self, spec: VideoSpec, folder: Path, processes: int):
-        ctx = mp.get_context("spawn")  # a fresh interpreter: no OpenGL or thread state inherited
-        self.tasks = ctx.Queue(maxsize=processes)
-        self.results = ctx.Queue()
-        self.procs = [
-            ctx.Process(target=_render_process, args=(spec, folder, self.tasks, self.results), daemon=True)
-            for _ in range(processes)
-        ]
-        for p in self.procs:
-            p.start()
+        self.ctx = mp.get_context("spawn")  # a fresh interpreter: no OpenGL or thread state inherited
+        self.args = (spec, folder)
+        self.n = processes
+        self.tasks = self.ctx.Queue(maxsize=processes)
+        self.results = self.ctx.Queue()
+        self.procs: list[Any] = []
         self.rows: dict[int, list[dict[str, Any]]] = {}
+
+    def _take(self, index: int, got: Any) -> None:
+        if index < 0:
+            raise RuntimeError(f"a render process failed:\n{got}")
+        self.rows[index] = got
 
     def _check(self) -> None:
         while True:
             try:
-                index, got = self.results.get_nowait()
+                self._take(*self.results.get_nowait())
             except queue.Empty:
                 break
-            if index < 0:
-                raise RuntimeError(f"a render process failed:\n{got}")
-            self.rows[index] = got
         dead = [p.exitcode for p in self.procs if p.exitcode not in (None, 0)]
         if dead:
             raise RuntimeError(f"a render process died (exit code {dead[0]})")
 
     def put(self, task) -> None:
+        if task is not None and len(self.procs) < self.n:
+            p = self.ctx.Process(target=_render_process, args=(*self.args, self.tasks, self.results), daemon=True)
+            p.start()
+            self.procs.append(p)
         while True:
             try:
                 self.tasks.put(task, timeout=0.5)
@@ -172,13 +176,9 @@ class _Pool:
             self.put(None)
         while len(self.rows) < n:
             try:
-                index, got = self.results.get(timeout=0.5)
+                self._take(*self.results.get(timeout=0.5))
             except queue.Empty:
                 self._check()
-                continue
-            if index < 0:
-                raise RuntimeError(f"a render process failed:\n{got}")
-            self.rows[index] = got
         for p in self.procs:
             p.join()
         return [self.rows[i] for i in range(n)]
@@ -202,7 +202,7 @@ def record_video(
     the annotation rows of the views that asked for one, in order.
 
     processes = 1 draws in this process with `scene` (renderer and annotator of `spec.cfg`'s city); more start
-    that many render processes (`scene` unused). `views` is consumed in order, once, in this process.
+    up to that many render processes (`scene` unused). `views` is consumed in order, once, in this process.
     """
     path = Path(path)
     if segment_frames < 1 or processes < 1:
