@@ -9,10 +9,19 @@ Per frame: Shi–Tomasi corners tracked by pyramidal Lucas–Kanade and re-track
 (so tracks drift from keyframe to keyframe, not frame by frame) → PnP + RANSAC against the tracks that have 3-D
 points → Levenberg–Marquardt refinement on the inliers. A new keyframe is made when the image motion not explained
 by rotation exceeds `kf_parallax_px`, or few 3-D points remain: pending tracks are triangulated (cheirality,
-reprojection and ray-angle checks), mapped points whose rays have widened are re-triangulated, and new corners
-are detected in empty image areas. Frames seen before
-initialisation are located by PnP once the map exists. Tracking loss (few inliers, a cut, a black frame, no
-parallax for too long) ends the segment with that reason, and the next frame starts a new one.
+reprojection and ray-angle checks), new corners are detected in empty image areas, and the last `ba_window`
+keyframes are bundle-adjusted with every map point they see at least twice (whether or not its track is still
+alive); the window's oldest two keyframes stay fixed, so the scale passes from window to window through shared
+points rather than through PnP alone. Every pose row hangs from the keyframe before it and follows its adjustment.
+Frames seen before initialisation are located by PnP once the map exists. Tracking loss (few inliers, a cut, a
+black frame, no parallax for too long) ends the segment with that reason, and the next frame starts a new one.
+
+Radial distortion: geometry runs on pixels undistorted with k1 (OpenCV's model, normalised coordinates). A k1
+that is off bends rotation-induced image motion in a way no pose can explain, and a monocular tracker absorbs it
+as scale drift in turns. KITTI's rectified frames keep such a residual (k1 ≈ +0.02): with k1 = 0 the dev
+sequence's scale drifts ~15 % through its 90° turn. So at keyframe `calib_keyframes` of each segment k1 is
+estimated from the images alone: the bundle-adjustment cost over all keyframes so far at five values of k1, a
+parabola through the best three (`calibrate_k1`).
 """
 
 from __future__ import annotations
@@ -62,14 +71,19 @@ class OpenCVVOConfig:
         refine_to_keyframe: re-track each point from the last keyframe's image (less drift than chaining).
         refine_max_px: largest disagreement between chained and re-tracked positions before a track is dropped.
         retriangulate: at each keyframe, re-triangulate mapped points from their birth keyframe to the new one
-            when the rays are now `retriangulate_gain` times wider apart (a better-conditioned depth; points
-            are otherwise fixed at the ~1° of parallax that first admitted them, and their depth errors feed the
-            scale of every later PnP pose). On KITTI-07 dev: ATE 0.198 → 0.160 m at 10 Hz.
+            when the rays are now `retriangulate_gain` times wider apart (a better-conditioned depth). Off by
+            default: the window adjustment refines the points; it helped only without adjustment (KITTI-07 dev,
+            k1 = 0: ATE 0.198 → 0.160 m at 10 Hz).
         retriangulate_gain: how much wider the rays must be before a point is replaced.
-        ba_window: keyframes refined together by local bundle adjustment at each new keyframe (0: off, the
-            default: on KITTI-07 it fits the images better but the ground truth worse, see docs/labeling.md);
-            the oldest keyframe of the window stays fixed and the distance from it to the next keeps the scale.
-        ba_iterations: Levenberg–Marquardt iterations per adjustment.
+        ba_window: keyframes refined together by bundle adjustment at each new keyframe (< 3: off); the oldest
+            two stay fixed. 6 costs ~25 % of the backend's time at 640 px, 5 Hz.
+        ba_iterations: most Levenberg–Marquardt steps per adjustment (it stops earlier once a step gains < 0.3 %).
+        k1: radial distortion of the frames (OpenCV k1 in normalised coordinates), when known; the start of the
+            estimate when `calibrate_k1`.
+        calibrate_k1: estimate k1 on each segment (carried on to the next segment of the clip as its start).
+        calib_keyframes: the keyframe of a segment at which k1 is estimated, over all keyframes so far.
+        calib_step: spacing of the five k1 values tried (so ±2 steps around the start are searched).
+        calib_iterations: most Levenberg–Marquardt steps per adjustment while estimating k1.
         seed: OpenCV's random seed for RANSAC, set at the start of every clip (reproducible poses).
         max_width: frames wider than this are scaled down first.
     """
@@ -101,8 +115,6 @@ class OpenCVVOConfig:
     retriangulate_gain: float = 1.5
     ba_window: int = 6
     ba_iterations: int = 5
-    ba_every: int = 1
-    ba_min_obs: int = 2
     k1: float = 0.0
     calibrate_k1: bool = True
     calib_keyframes: int = 12
@@ -458,10 +470,9 @@ class _Tracker:
         self.kf_obs.append((self.tid.copy(), self.pts.copy()))
         self.kf_row.append(len(self.seg_t) - 1)
         self.row_kf[-1], self.row_rel[-1] = len(self.kfs) - 1, np.hstack([np.eye(3), np.zeros((3, 1))])
-        if self.cfg.ba_window >= 3:
+        if self.cfg.ba_window >= 3 or self.cfg.calibrate_k1:
             self._update_map()
-            if len(self.kfs) % self.cfg.ba_every == 0 or len(self.kfs) == self.cfg.calib_keyframes:
-                self._local_ba()
+            self._local_ba()
         self.last_kf_pts = self.pts.copy()
         self._detect(img, kf_index=len(self.kfs) - 1)
         self.kf_obs[-1] = (self.tid.copy(), self.pts.copy())
@@ -481,8 +492,8 @@ class _Tracker:
             self.map_tid, self.map_xyz = t_all[order], np.vstack([self.map_xyz, xyz[~found]])[order]
 
     def _adjust(self, first: int, k1: float, iterations: int) -> _Adjusted | None:
-        """Bundle-adjust keyframes `first`… and the map points they see at least `ba_min_obs` times, observations
-        undistorted with `k1`; the oldest two keyframes stay fixed (they hold position, orientation and scale)."""
+        """Bundle-adjust keyframes `first`… and the map points they see at least twice, observations undistorted
+        with `k1`; the oldest two keyframes stay fixed (they hold position, orientation and scale)."""
         n_fixed = 2
         if len(self.kfs) - first <= n_fixed or not len(self.map_tid):
             return None
@@ -497,7 +508,7 @@ class _Tracker:
         cam_idx, pt_idx, uv = np.concatenate(cam_idx), np.concatenate(pt_idx), self._u(np.concatenate(uv), k1)
         n_obs = np.bincount(pt_idx, minlength=len(self.map_tid))
         n_free = np.bincount(pt_idx[cam_idx >= n_fixed], minlength=len(self.map_tid))
-        use = (n_obs >= self.cfg.ba_min_obs) & (n_free >= 1)
+        use = (n_obs >= 2) & (n_free >= 1)
         if use.sum() < self.cfg.min_inliers:
             return None
         remap = np.full(len(use), -1)
@@ -531,15 +542,12 @@ class _Tracker:
         n = len(self.kfs)
         if cfg.calibrate_k1 and n == cfg.calib_keyframes:
             self._calibrate()
-        first = max(0, n - cfg.ba_window)
-        if cfg.calibrate_k1 and n < cfg.calib_keyframes:
-            first_kept = 0  # keep every point until the calibration has used them
-        else:
-            first_kept = first
+        first = max(0, n - max(cfg.ba_window, 1))
+        first_kept = 0 if cfg.calibrate_k1 and n < cfg.calib_keyframes else first  # the calibration needs them all
         seen = np.unique(np.concatenate([self.kf_obs[j][0] for j in range(first_kept, n)]))
         keep = np.isin(self.map_tid, seen, assume_unique=True)
         self.map_tid, self.map_xyz = self.map_tid[keep], self.map_xyz[keep]
-        a = self._adjust(first, self.k1, cfg.ba_iterations)
+        a = self._adjust(first, self.k1, cfg.ba_iterations) if cfg.ba_window >= 3 else None
         if a is not None:
             self._apply(a)
 
@@ -547,8 +555,8 @@ class _Tracker:
         """Estimate the radial distortion k1 from the keyframes so far: the bundle-adjustment cost at five values
         `calib_step` apart around the current one, a parabola through the best three, the adjustment at its vertex.
 
-        Why: a focal length or distortion that is slightly off cannot be absorbed by rotation, so in turns it
-        shows up as scale drift (KITTI's rectified frames keep a small residual distortion, k1 ≈ 0.02).
+        Why: see the module docstring (a k1 that is off shows up as scale drift in turns). The cost is compared
+        at each value after the same adjustment, so the values differ only in how well the images fit.
         """
         cfg = self.cfg
         ks = self.k1 + cfg.calib_step * np.arange(-2, 3)
@@ -647,8 +655,6 @@ class _Tracker:
 
     def _final_poses(self) -> list[np.ndarray]:
         """World-to-camera 3×4 of every row: its relative pose applied to its keyframe as last adjusted."""
-        if not self.row_kf:
-            return self.seg_poses
         return [_compose(rel, self.kfs[j]) for rel, j in zip(self.row_rel, self.row_kf, strict=True)]
 
     def _count_pure_rotation(self, pa: np.ndarray, pb: np.ndarray, xa: np.ndarray, xb: np.ndarray) -> None:
@@ -680,11 +686,6 @@ def _inv_w2c(p: np.ndarray) -> np.ndarray:
 def _compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """3×4 rigid transforms: a ∘ b (apply b first)."""
     return np.hstack([a[:, :3] @ b[:, :3], (a[:, :3] @ b[:, 3] + a[:, 3])[:, None]])
-
-
-def _centre(p: np.ndarray) -> np.ndarray:
-    """Camera centre in world coordinates of a world-to-camera 3×4."""
-    return -p[:, :3].T @ p[:, 3]
 
 
 def _inv34(p: np.ndarray) -> np.ndarray:
