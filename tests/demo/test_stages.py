@@ -169,8 +169,11 @@ def test_printed_commands_redo_exactly_what_the_demo_runs(tmp_path: Path):
     parser = build_parser()
     walks = parser.parse_args(record.record_commands(ctx)[0][1:])
     _same_as_cli(record.walk_job(ctx), walks)
-    expert = parser.parse_args(record.record_commands(ctx)[1][1:])
-    _same_as_cli(record.expert_job(ctx), expert, {"camera_height_m": "camera_height"})
+    for i, test in ((1, False), (2, True)):
+        expert = parser.parse_args(record.record_commands(ctx)[i][1:])
+        _same_as_cli(
+            record.expert_job(ctx, test), expert, {"camera_height_m": "camera_height", "push_every_s": "push_every"}
+        )
     cl = parser.parse_args(closed_loop.closed_loop_commands(ctx)[0][1:])
     cfg = closed_loop.closed_loop_config(ctx)
     assert isinstance(cfg, ClosedLoopConfig)

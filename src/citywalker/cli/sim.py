@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from citywalker.cli.common import Stopwatch, add_command, pick
+from citywalker.sim.planner import SCENARIOS
 
 
 def register(sub) -> None:
@@ -44,6 +45,11 @@ def register(sub) -> None:
     _video_options(e, fps=15, fps_help="video frame rate, a multiple of --pose-hz (default 15)")
     e.add_argument("--pose-hz", type=float, default=5.0, help="rate of poses and annotations (default 5)")
     e.add_argument("--camera-height", type=float, default=0.5, help="robot camera height in metres (default 0.5)")
+    e.add_argument("--scenarios", nargs="+", default=list(SCENARIOS), help="route kinds cycled over the clips")
+    e.add_argument(
+        "--push-every", type=float, default=0.0, help="mean seconds between pushes off the path (default 0: none)"
+    )
+    e.add_argument("--push-m", type=float, default=1.2, help="largest sideways push in metres (default 1.2)")
     e.set_defaults(func=_expert)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
 
@@ -76,7 +82,8 @@ def _expert(args: argparse.Namespace) -> int:
     from citywalker.sim.recorder import ExpertJob, record_expert
 
     sw = Stopwatch()
-    job = ExpertJob(**pick(args, "out", "clips", "seed", "splits", *_VIDEO, "pose_hz", camera_height_m="camera_height"))
+    picked = pick(args, "out", "clips", "seed", "splits", *_VIDEO, "pose_hz", "push_m", camera_height_m="camera_height")
+    job = ExpertJob(**picked, scenarios=tuple(args.scenarios), push_every_s=args.push_every)
     try:
         res = record_expert(job)
     except ValueError as e:

@@ -1,5 +1,5 @@
 """Stage 3: the feature cache of the frozen encoder (efficientnet-lite0 by default), for the label-rate web
-dataset and the expert dataset.
+dataset and the two expert datasets.
 
 Only the frames that samples use are encoded: the web videos' VO poses were thinned to the label rate first and
 the expert runs are recorded at it, so every cached row is one a sample reads. Clips are shared out over
@@ -8,6 +8,7 @@ the expert runs are recorded at it, so every cached row is one a sample reads. C
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 from citywalker.demo.parallel import map_items
@@ -33,12 +34,16 @@ def chunks(sizes: dict[str, int], n: int) -> list[list[str]]:
     return [c for c in out if c]
 
 
+def roots(ctx: Context) -> tuple[Path, ...]:
+    return ctx.layout.web_labels, ctx.layout.expert, ctx.layout.expert_test
+
+
 def cache_all(ctx: Context) -> dict[str, Any]:
     from citywalker.dataset.format import Dataset
 
     enc = ctx.plan.train.encoder
     items = []
-    for root in (ctx.layout.web_labels, ctx.layout.expert):
+    for root in roots(ctx):
         ds = Dataset(root)
         sizes = {r.id: len(ds.poses(r.id)) for r in ds.records(status="ok")}
         items += [(str(root), enc, c) for c in chunks(sizes, ctx.plan.workers)]
@@ -60,4 +65,4 @@ def cache_all(ctx: Context) -> dict[str, Any]:
 
 def cache_commands(ctx: Context) -> list[list[str]]:
     enc = ctx.plan.train.encoder
-    return [argv("citywalker features", root, encoder=enc) for root in (ctx.layout.web_labels, ctx.layout.expert)]
+    return [argv("citywalker features", root, encoder=enc) for root in roots(ctx)]

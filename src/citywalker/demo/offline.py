@@ -15,7 +15,7 @@ def evaluate_offline(ctx: Context) -> dict[str, Any]:
 
     lay = ctx.layout
     methods = [(FINE_TUNED, lay.checkpoint(FINE_TUNED)), (ZERO_SHOT, lay.checkpoint(ZERO_SHOT))]
-    ev = evaluate(lay.expert, methods, split="test", progress=ctx.progress)
+    ev = evaluate(lay.expert_test, methods, split="test", progress=ctx.progress)
     paths = write_report(ev, lay.offline, plots=True, progress=ctx.progress)
     cells = ("Mean", "All", "Turn", "Crossing", "Detour", "Proximity", "Crowd", "Other")
     table = {
@@ -47,7 +47,7 @@ def offline_commands(ctx: Context) -> list[list[str]]:
         "citywalker eval",
         checkpoint=lay.checkpoint(FINE_TUNED),
         name=FINE_TUNED,
-        data=lay.expert,
+        data=lay.expert_test,
         split="test",
         compare=f"{ZERO_SHOT}={lay.checkpoint(ZERO_SHOT)}",
         out=lay.offline,

@@ -62,14 +62,24 @@ class LabelPlan:
 
 @dataclass
 class ExpertPlan:
-    """Expert robot runs for fine-tuning and the held-out test set (`citywalker sim record-expert`).
+    """Expert robot runs for fine-tuning and the held-out test set (`citywalker sim record-expert`, twice).
+
+    The fine-tuning runs (train and val splits) and the test runs are two recordings with their own seeds, so the
+    test routes are in cities fine-tuning never saw, and each recording cycles through the six route scenarios
+    (one recording split at random could leave a scenario almost out of the train split).
 
     Attributes:
         train_clips / val_clips / test_clips: routes recorded for each split (scenarios cycled).
         width / height: the robot camera's frames (the closed-loop robot's camera: 320 × 240, 0.5 m high).
         fps: frame rate of the expert videos.
         pose_hz: rate of the expert poses (= the label rate: only those frames are encoded).
-        seed: seed of the recordings (the test routes differ from the fine-tuning ones).
+        seed / test_seed: seeds of the fine-tuning and of the test recording.
+        train_scenarios: route kinds cycled over the fine-tuning runs; the critical ones (crossing, crowd,
+            detour) twice, so fine-tuning sees more of what the straight-to-target floor fails at. The test runs
+            cycle through the six kinds once each.
+        push_every_s / push_m: pushes off the path in the fine-tuning runs (mean seconds between them, largest
+            sideways push; `ExpertJob`, DART-style noise injection): the expert never leaves its path, so without
+            them the data has no example of getting back onto it. Never in the test runs.
     """
 
     train_clips: int = 30
@@ -80,10 +90,20 @@ class ExpertPlan:
     fps: int = 5
     pose_hz: float = 1.0
     seed: int = 1
-
-    @property
-    def clips(self) -> int:
-        return self.train_clips + self.val_clips + self.test_clips
+    test_seed: int = 2
+    train_scenarios: tuple[str, ...] = (
+        "forward",
+        "crossing",
+        "crowd",
+        "detour",
+        "left",
+        "crossing",
+        "crowd",
+        "detour",
+        "right",
+    )
+    push_every_s: float = 10.0
+    push_m: float = 1.2
 
 
 @dataclass
@@ -249,7 +269,13 @@ class Layout:
 
     @property
     def expert(self) -> Path:
+        """The fine-tuning runs (train and val splits)."""
         return self.root / "expert"
+
+    @property
+    def expert_test(self) -> Path:
+        """The held-out test runs."""
+        return self.root / "expert-test"
 
     @property
     def configs(self) -> Path:

@@ -1,13 +1,13 @@
 """Stage 1: synthetic "web" videos of walkers and cars, and expert robot runs with scenario flags.
 
-The two recordings are independent, so they run side by side: the expert job (one dataset, one writer) in one
-process and the web videos, one per process, in the others (`plan.workers` in all).
+The recordings are independent, so they run side by side in `plan.workers` processes: the two expert jobs (each
+one dataset with one writer, one process) and the web videos, one per process.
 
 - The web videos (`<out>/walks/`) are ordinary H.264 files with an intrinsics sidecar; their ground truth
   (`gt/`, `annotations/`) sits beside them and is read only to score the labels, never to train.
-- The expert runs (`<out>/expert/`, a dataset of kind `expert`) carry ground-truth poses at the label rate, GPS
-  fixes and per-row annotations; the held-out test split gets its evaluation samples drawn once and its
-  critical-scenario flags from the simulator's annotations.
+- The expert runs (`<out>/expert/` for fine-tuning, `<out>/expert-test/` held out; datasets of kind `expert`)
+  carry ground-truth poses at the label rate, GPS fixes and per-row annotations; the test runs get their evaluation
+  samples drawn once and their critical-scenario flags from the simulator's annotations.
 """
 
 from __future__ import annotations
@@ -34,21 +34,29 @@ def walk_job(ctx: Context):
     )
 
 
-def expert_splits(ctx: Context) -> str:
+def expert_splits(ctx: Context, test: bool) -> tuple[int, str]:
+    """(clips, `--splits`) of the fine-tuning or of the test recording."""
     e = ctx.plan.expert
-    counts = (("train", e.train_clips), ("val", e.val_clips), ("test", e.test_clips))
-    return ",".join(f"{n}={c}" for n, c in counts if c)
+    if test:
+        return e.test_clips, f"test={e.test_clips}"
+    counts = (("train", e.train_clips), ("val", e.val_clips))
+    return e.train_clips + e.val_clips, ",".join(f"{n}={c}" for n, c in counts if c)
 
 
-def expert_job(ctx: Context):
+def expert_job(ctx: Context, test: bool = False):
+    from citywalker.sim.planner import SCENARIOS
     from citywalker.sim.recorder import ExpertJob
 
     e = ctx.plan.expert
+    clips, splits = expert_splits(ctx, test)
     return ExpertJob(
-        out=ctx.layout.expert,
-        clips=e.clips,
-        seed=e.seed,
-        splits=expert_splits(ctx),
+        out=ctx.layout.expert_test if test else ctx.layout.expert,
+        clips=clips,
+        seed=e.test_seed if test else e.seed,
+        splits=splits,
+        scenarios=SCENARIOS if test else tuple(e.train_scenarios),
+        push_every_s=0.0 if test else e.push_every_s,
+        push_m=e.push_m,
         width=e.width,
         height=e.height,
         fps=e.fps,
@@ -87,15 +95,16 @@ def _record_item(item: tuple[str, Any]) -> dict[str, Any]:
 
 
 def record(ctx: Context) -> dict[str, Any]:
-    """Record what is missing (the expert job first: it is the longest item), then label the test split."""
+    """Record what is missing (the expert jobs first: they are the longest items), then label the test runs."""
     from citywalker.sim.recorder import _walk_done
 
     walks = walk_job(ctx)
     specs = walks.videos()
     todo = [s for s in specs if not _walk_done(walks.out, s["stem"])]
-    items: list[tuple[str, Any]] = [("expert", expert_job(ctx))] + [("walk", (walks, s)) for s in todo]
+    items: list[tuple[str, Any]] = [("expert", expert_job(ctx)), ("expert", expert_job(ctx, test=True))]
+    items += [("walk", (walks, s)) for s in todo]
     results = map_items(_record_item, items, ctx.plan.workers, "record", "job", ctx.progress)
-    expert = _test_set(ctx, results[0])
+    expert = _test_set(ctx, results[0]["failed"] + results[1]["failed"])
     kinds = [s["kind"] for s in specs]
     minutes = sum(s["duration_s"] for s in specs) / 60
     return {
@@ -109,56 +118,66 @@ def record(ctx: Context) -> dict[str, Any]:
     }
 
 
-def _test_set(ctx: Context, rec: dict[str, Any]) -> dict[str, Any]:
-    """Draw the test split's evaluation samples once and flag their scenarios from the annotations."""
+def _test_set(ctx: Context, failed: int) -> dict[str, Any]:
+    """Draw the test runs' evaluation samples once and flag their scenarios from the annotations."""
     from citywalker.dataset.format import Dataset
     from citywalker.dataset.samples import write_eval_set
     from citywalker.evaluation.metrics import shares
     from citywalker.evaluation.scenarios import label_dataset
 
-    ds = Dataset(ctx.layout.expert)
-    counts = {s: len(ds.records(split=s)) for s in ("train", "val", "test")}
+    tune, test = Dataset(ctx.layout.expert), Dataset(ctx.layout.expert_test)
+    counts = {s: len(tune.records(split=s)) for s in ("train", "val")} | {"test": len(test.records(split="test"))}
     if not counts["train"] or not counts["test"]:
-        raise RuntimeError(f"{ds.root}: the expert runs left {counts} ok clips; need train and test clips")
-    write_eval_set(ds, "test", seed=0, config=eval_sample_config(ctx))
-    es = label_dataset(ds.root, "test", detector="annotations", progress=False)
+        raise RuntimeError(f"the expert runs left {counts} ok clips; need train and test clips")
+    write_eval_set(test, "test", seed=0, config=eval_sample_config(ctx))
+    es = label_dataset(test.root, "test", detector="annotations", progress=False)
     sh = {k: round(v, 1) for k, v in shares(es.flags).items()}
     return {
-        "expert_failed": rec["failed"],
+        "expert_failed": failed,
         "ok_clips": counts,
         "test_samples": len(es),
         "test_shares_pct": sh,
-        "line": f"{sum(counts.values())} expert runs {counts} ({rec['failed']} did not reach the goal) → "
-        f"{ds.root}; test set {len(es)} samples ({', '.join(f'{k} {v:.0f} %' for k, v in sh.items())})",
+        "line": f"{sum(counts.values())} expert runs {counts} ({failed} did not reach the goal) → {tune.root}, "
+        f"{test.root}; test set {len(es)} samples ({', '.join(f'{k} {v:.0f} %' for k, v in sh.items())})",
     }
 
 
 def record_commands(ctx: Context) -> list[list[str]]:
     v, e = ctx.plan.video, ctx.plan.expert
-    out = ctx.layout.expert
+    walks = argv(
+        "citywalker sim record-walks",
+        out=ctx.layout.walks,
+        hours=v.hours,
+        seed=v.seed,
+        width=v.width,
+        height=v.height,
+        fps=v.fps,
+        clip_minutes=v.clip_minutes,
+        driving_fraction=v.driving_fraction,
+    )
+    experts = []
+    for test in (False, True):
+        job = expert_job(ctx, test)
+        experts.append(
+            argv(
+                "citywalker sim record-expert",
+                out=job.out,
+                clips=job.clips,
+                seed=job.seed,
+                splits=job.splits,
+                width=e.width,
+                height=e.height,
+                fps=e.fps,
+                pose_hz=e.pose_hz,
+                scenarios=job.scenarios,
+                push_every=job.push_every_s or None,
+                push_m=job.push_m,
+            )
+        )
+    test_root = ctx.layout.expert_test
     return [
-        argv(
-            "citywalker sim record-walks",
-            out=ctx.layout.walks,
-            hours=v.hours,
-            seed=v.seed,
-            width=v.width,
-            height=v.height,
-            fps=v.fps,
-            clip_minutes=v.clip_minutes,
-            driving_fraction=v.driving_fraction,
-        ),
-        argv(
-            "citywalker sim record-expert",
-            out=out,
-            clips=e.clips,
-            seed=e.seed,
-            splits=expert_splits(ctx),
-            width=e.width,
-            height=e.height,
-            fps=e.fps,
-            pose_hz=e.pose_hz,
-        ),
-        argv("citywalker eval-sets", out, splits="test", seed=0, set=f"stride={ctx.plan.train.stride}"),
-        argv("citywalker scenarios", out, split="test", detector="annotations"),
+        walks,
+        *experts,
+        argv("citywalker eval-sets", test_root, splits="test", seed=0, set=f"stride={ctx.plan.train.stride}"),
+        argv("citywalker scenarios", test_root, split="test", detector="annotations"),
     ]

@@ -58,6 +58,12 @@ class ClosedLoopConfig:
     compass_noise_deg: σ of the simulated compass.
     odometry_drift: relative noise of the simulated odometry.
     plot_episodes: how many episodes (per planner, first noise level) go into the plot.
+    subgoal_arrival_m: metres; a predicted arrival moves the policy on from a sub-goal before the last only this
+        close to it (`RouteTracker.subgoal_arrival_radius`). The baseline has no arrival prediction and moves on
+        at 1.5 m either way.
+    goal_arrival_m: metres; a predicted arrival ends the route only this close to the goal by the robot's own
+        estimate (`RouteTracker.arrival_radius`). Below the simulator's 5 m success radius, so that a robot that
+        believes it is 5 m away does not stop 5.3 m away (`stopped_short`); the success check is unchanged.
     """
 
     episodes: int = 12
@@ -78,6 +84,8 @@ class ClosedLoopConfig:
     compass_noise_deg: float = 5.0
     odometry_drift: float = 0.02
     plot_episodes: int = 4
+    subgoal_arrival_m: float = 2.5
+    goal_arrival_m: float = 4.0
 
     def validate(self) -> None:
         if self.episodes < 1:
@@ -146,7 +154,9 @@ def run_episode(robot: SimRobot, planner, cfg: ClosedLoopConfig, name: str, nois
     t0 = time.perf_counter()
     robot.reset(seed=seed, scenario=scenario)
     route = Route.from_latlon(robot.route, robot.geo)
-    tracker = RouteTracker.for_route(route)
+    tracker = RouteTracker.for_route(
+        route, arrival_radius=cfg.goal_arrival_m, subgoal_arrival_radius=cfg.subgoal_arrival_m
+    )
     kwargs = {"start": tuple(route.local[0])} if cfg.start_known and cfg.position_source != "gps" else {}
     estimator = build_estimator(cfg.position_source, robot.geo, **kwargs)
     planner.reset()

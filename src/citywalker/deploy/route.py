@@ -176,12 +176,17 @@ class RouteTracker:
         reach_radius: metres; closer than this the sub-goal counts as reached even without a prediction
             (0 disables it: only the policy's arrival decides, as in the paper).
         arrival_threshold: probability above which the policy's arrival flag counts as "arrived".
+        subgoal_arrival_radius: metres; the same gate for the sub-goals before the last (None: `arrival_radius`).
+            The arrival head is trained to fire up to 10 label steps before its target, so with a 5 m gate the
+            robot moved on to the next sub-goal 5 m before a corner and cut the corner into the building on the
+            inside of a right turn.
     """
 
     waypoints: np.ndarray
     arrival_radius: float = 5.0
     reach_radius: float = 1.5
     arrival_threshold: float = 0.5
+    subgoal_arrival_radius: float | None = None
     index: int = 0
     done: bool = False
     rejected_arrivals: int = field(default=0)
@@ -192,6 +197,9 @@ class RouteTracker:
             raise ValueError(f"RouteTracker: waypoints must be (N, 2) metres, got {self.waypoints.shape}")
         if self.reach_radius > self.arrival_radius:
             raise ValueError("RouteTracker: reach_radius must not exceed arrival_radius")
+        sub = self.subgoal_arrival_radius
+        if sub is not None and not self.reach_radius <= sub <= self.arrival_radius:
+            raise ValueError("RouteTracker: subgoal_arrival_radius must lie between reach_radius and arrival_radius")
 
     @classmethod
     def for_route(cls, route: Route, **kwargs) -> RouteTracker:
@@ -219,7 +227,10 @@ class RouteTracker:
             raise ValueError(f"RouteTracker.update: position must be finite, got {position}")
         d = self.distance(position)
         predicted = arrival_prob is not None and math.isfinite(arrival_prob) and arrival_prob >= self.arrival_threshold
-        reached = (predicted and d <= self.arrival_radius) or d <= self.reach_radius
+        gate = self.arrival_radius
+        if not self.is_last and self.subgoal_arrival_radius is not None:
+            gate = self.subgoal_arrival_radius
+        reached = (predicted and d <= gate) or d <= self.reach_radius
         if predicted and not reached:
             self.rejected_arrivals += 1
         if not reached:

@@ -19,6 +19,11 @@ from citywalker.sim.renderer import PedestrianInstances
 from citywalker.sim.world import World
 
 PED_RADIUS = 0.28
+ROBOT_BERTH_M = 0.25
+"""extra radius pedestrians give an externally driven agent (the robot) in their ORCA planning. ORCA lets each
+of two agents take half of the avoidance, but the robot is driven by its owner and never takes its half: without
+the berth pedestrians overtaking from behind walked into its back and oncoming ones grazed it. The collision
+check of `citywalker.sim.env` keeps the true radius."""
 STRIDE_M = 1.45  # distance per full gait cycle (two steps)
 
 
@@ -164,8 +169,9 @@ class Crowd:
         return self.planner.path_through(nodes, start=None).prepend(start)
 
     def add_external(self, x: float, y: float, radius: float) -> int:
-        """An agent moved by its owner (the robot): pedestrians see and avoid it. Returns its agent id."""
-        agent = self._new_agent(x, y, radius, 10.0)
+        """An agent moved by its owner (the robot): pedestrians see and avoid it, with `ROBOT_BERTH_M` to spare.
+        Returns its agent id."""
+        agent = self._new_agent(x, y, radius + ROBOT_BERTH_M, 10.0)
         self.external[agent] = (x, y, 0.0, 0.0)
         return agent
 

@@ -3,7 +3,10 @@
 `PathFollower` walks a `Path` as a controlled ORCA agent of the crowd, so it weaves around pedestrians by itself;
 static obstacles on its path (construction zones, benches, trees) are avoided by a lateral-offset profile planned
 once along the path (offsets change at most `SLOPE` metres per metre, so it swerves early and smoothly). It waits
-at the curb while the crossing ahead is red or will turn red before it could cross.
+at the curb while the crossing ahead is red or will turn red before it could cross. With `push_every_s` > 0 it is
+pushed off its path now and then (DART-style noise injection for expert data, off by default): the carrot drifts
+sideways at `PUSH_RATE` to a random offset of up to `push_m`, then is released, and the follower steers back to
+its path by itself — recorded futures that lead from off-path places back onto the path, seen by the camera.
 
 `HeadRig` turns a walker's ground motion into a web-video camera: eye height, vertical head bob at the step
 frequency, lateral sway and roll at the stride frequency, and slow look-around yaw and pitch. `CarDriver` follows
@@ -23,6 +26,8 @@ from citywalker.sim.planner import Path
 from citywalker.sim.world import World
 
 SLOPE = 0.35  # max change of the lateral offset per metre along the path
+PUSH_RATE = 0.45  # m/s, how fast a push moves the carrot sideways
+PUSH_QUIET_M = 8.0  # no push starts this close to the end of the path
 OFFSETS = np.round(np.arange(-1.9, 1.91, 0.1), 2)
 
 
@@ -74,7 +79,12 @@ class PathFollower:
         speed: float,
         radius: float,
         preferred_offset: float = 0.0,
+        push_every_s: float = 0.0,
+        push_m: float = 1.2,
+        rng: np.random.Generator | None = None,
     ):
+        if push_every_s < 0 or push_m < 0 or (push_every_s > 0 and rng is None):
+            raise ValueError("PathFollower: push_every_s and push_m must be ≥ 0, and pushes need an rng")
         self.world = world
         self.crowd = crowd
         self.path = path
@@ -89,6 +99,11 @@ class PathFollower:
         self.vel = np.zeros(2)
         self.waiting = False
         self.distance = 0.0
+        self.push_every_s, self.push_m, self.rng = push_every_s, push_m, rng
+        self.push = 0.0  # metres the carrot is pushed to the right of the path now (negative: left)
+        self.push_goal = 0.0  # where the current push is heading (0: no push)
+        self.pushes = 0
+        self._t_last: float | None = None
 
     def offset_at(self, s: float) -> float:
         return float(np.interp(s, self.prof_s, self.prof_o))
@@ -110,15 +125,47 @@ class PathFollower:
                 need = (s_out - s_in) / self.speed + 1.0
                 if self.world.lights.green_left(*cr.intersection, cr.walk_axis, t) < need:
                     self.waiting = True
+        dt = 0.0 if self._t_last is None else max(0.0, t - self._t_last)
+        self._t_last = t
         if self.waiting or self.done:
             self.crowd.set_pref(self.agent, 0.0, 0.0)
             return
-        carrot = self.target_at(min(self.s + 1.2, self.path.length))
+        s_c = min(self.s + 1.2, self.path.length)
+        carrot = self.target_at(s_c)
+        if self.push_every_s > 0:
+            carrot = carrot + self._push(dt, s_c) * self._right(s_c)
         d = carrot - self.pos
         n = float(np.hypot(*d))
         remaining = self.path.length - self.s
         v = d / n * min(self.speed, max(remaining, 0.3)) if n > 1e-6 else np.zeros(2)
         self.crowd.set_pref(self.agent, float(v[0]), float(v[1]))
+
+    def _right(self, s: float) -> np.ndarray:
+        h = self.path.heading_at(s)
+        return np.array([math.cos(h), -math.sin(h)])
+
+    def _push(self, dt: float, s_c: float) -> float:
+        """Advance the push by dt seconds; returns the carrot's sideways push (metres, + = right).
+
+        A push starts at random (rate 1 / `push_every_s`, never within `PUSH_QUIET_M` of the end), grows at
+        `PUSH_RATE` towards ±U(0.5, 1) · `push_m`, and is released (back to 0 at once) when reached, or early
+        when the pushed carrot would leave the walkable area or touch a static obstacle."""
+        assert self.rng is not None
+        if self.push_goal == 0.0:
+            if self.path.length - self.s > PUSH_QUIET_M and self.rng.random() < dt / self.push_every_s:
+                side = 1.0 if self.rng.random() < 0.5 else -1.0
+                self.push_goal = side * float(self.rng.uniform(0.5, 1.0)) * self.push_m
+                self.pushes += 1
+            return 0.0
+        step = PUSH_RATE * dt
+        new = self.push + float(np.clip(self.push_goal - self.push, -step, step))
+        q = self.target_at(s_c) + new * self._right(s_c)
+        clear = self.world.nearest_obstacle(q[0], q[1], self.radius + 0.2) is None
+        if not (clear and self.world.walkable(q[0], q[1])) or abs(new - self.push_goal) < 1e-9:
+            self.push = self.push_goal = 0.0
+            return 0.0
+        self.push = new
+        return self.push
 
     def update(self, dt: float) -> None:
         """Read the agent's new position after the crowd step; advance arc length and heading."""

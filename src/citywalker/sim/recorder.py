@@ -333,8 +333,19 @@ class ExpertJob(VideoJob):
     speed_mps: float = 1.1
     clips_per_city: int = 6
     pedestrians: tuple[int, int] = (30, 200)
+    scenarios: tuple[str, ...] = SCENARIOS
+    """route kinds, cycled over the clips (repeat a name to record more of it)"""
+    push_every_s: float = 0.0
+    """mean seconds between pushes off the path (`PathFollower`, DART-style noise injection); 0 = off"""
+    push_m: float = 1.2
+    """largest sideways push, metres"""
 
     def validate(self) -> None:
+        bad = [s for s in self.scenarios if s not in SCENARIOS]
+        if bad or not self.scenarios:
+            raise ValueError(f"unknown scenario(s) {bad}; choose from {', '.join(SCENARIOS)}")
+        if self.push_every_s < 0 or self.push_m < 0:
+            raise ValueError("push_every_s and push_m must be ≥ 0")
         ratio = self.fps / self.pose_hz
         if abs(ratio - round(ratio)) > 1e-9 or ratio < 1:
             raise ValueError(f"fps ({self.fps}) must be a whole multiple of the pose rate ({self.pose_hz} Hz)")
@@ -383,13 +394,15 @@ def _record_expert_clip(
 ) -> bool:
     rng = np.random.default_rng(np.random.SeedSequence([job.seed, index, 0xE4]))
     world, crowd = scene.world, scene.crowd
-    scenario = SCENARIOS[index % len(SCENARIOS)]
+    scenario = job.scenarios[index % len(job.scenarios)]
     path = scene.planner.scenario(scenario, rng)
     crowd.reset()
     n_peds = int(rng.integers(job.pedestrians[0], job.pedestrians[1] + 1))
     crowd.spawn(rng, n_peds)
     crowd.spawn_along(rng, path, 25 if scenario == "crowd" else 4)
-    follower = PathFollower(world, crowd, path, job.speed_mps, 0.3)
+    follower = PathFollower(
+        world, crowd, path, job.speed_mps, 0.3, push_every_s=job.push_every_s, push_m=job.push_m, rng=rng
+    )
     gps = GpsModel(scene.cfg.gps, world.geo, rng)
     k = intrinsics_of(scene.cfg.camera)
     dt = 1.0 / job.fps
@@ -453,6 +466,7 @@ def _record_expert_clip(
         "route": [list(map(float, p)) for p in world.geo.to_latlon(path.waypoints())],
         "route_length": path.length,
         "camera_height_m": job.camera_height_m,
+        "pushes": follower.pushes,
         "segments": [{"start": 0, "stop": len(pose_t), "end_reason": "end"}],
     }
     writer.write_clip(

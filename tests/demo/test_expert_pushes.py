@@ -1,0 +1,107 @@
+"""The expert data's recovery examples (pushes off the path) and the pedestrians' berth around the robot, checked
+against the simulator's ground truth in a small city without rendering."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from citywalker.sim import CityConfig, SimConfig
+from citywalker.sim.crowd import Crowd
+from citywalker.sim.drivers import PathFollower
+from citywalker.sim.planner import RoutePlanner
+from citywalker.sim.world import World
+
+DT = 0.1
+
+
+@pytest.fixture(scope="module")
+def city():
+    cfg = SimConfig(seed=7, city=CityConfig(blocks_x=3, blocks_y=3, construction_zones=3))
+    world = World.generate(cfg.city, cfg.seed)
+    planner = RoutePlanner(world)
+    return world, planner, Crowd(world, planner, DT)
+
+
+def _walk(city, push_every_s: float, seed: int = 3):
+    """A forward route walked by the expert in an empty city: per 0.1 s step the lateral deviation (m) from the
+    expert's own planned line (path + its obstacle offsets) and whether a push was under way."""
+    world, planner, crowd = city
+    rng = np.random.default_rng(seed)
+    path = planner.scenario("forward", rng)
+    crowd.reset()
+    f = PathFollower(world, crowd, path, 1.1, 0.3, push_every_s=push_every_s, rng=rng)
+    dev, pushing = [], []
+    t = 0.0
+    while not f.done and t < 200.0:
+        f.plan(t)
+        crowd.step(t, DT, rng)
+        f.update(DT)
+        t += DT
+        h = path.heading_at(f.s)
+        right = np.array([math.cos(h), -math.sin(h)])
+        dev.append(float((f.pos - f.target_at(f.s)) @ right))
+        pushing.append(f.push_goal != 0.0)
+    return f, np.array(dev), np.array(pushing)
+
+
+def test_pushed_expert_leaves_its_path_and_always_comes_back(city):
+    plain, dev0, _ = _walk(city, 0.0)
+    assert plain.done and plain.pushes == 0 and np.abs(dev0).max() < 0.15
+    f, dev, pushing = _walk(city, 4.0)
+    assert f.done, "a pushed expert still reaches the goal"
+    assert f.pushes >= 3 and np.abs(dev).max() > 0.4  # real off-path states
+    releases = np.flatnonzero(pushing[:-1] & ~pushing[1:]) + 1
+    n = int(5.0 / DT)
+    quiet = [i for i in releases if i + n <= len(dev) and not pushing[i : i + n].any()]  # no new push within 5 s
+    assert len(quiet) >= 2
+    for i in quiet:
+        # what a label of 5 steps (5 s) from the release sees: the walked future leads back onto the planned line
+        assert np.abs(dev[i + n - 10 : i + n]).max() < 0.2, f"not back on the path 4–5 s after the release at {i}"
+
+
+def test_pushes_need_an_rng():
+    with pytest.raises(ValueError, match="rng"):
+        PathFollower(None, None, None, 1.0, 0.3, push_every_s=5.0)  # type: ignore[arg-type]
+
+
+@pytest.mark.slow
+def test_pedestrians_keep_clear_of_a_robot_that_does_not_dodge():
+    """Routes of the closed-loop city where pedestrians overtaking from behind (right, crossing) or coming head-on
+    (crowd) ran into the straight-to-target robot, which never dodges: with the berth nobody touches it."""
+    from citywalker.deploy.closed_loop import ClosedLoopConfig, sim_config
+    from citywalker.deploy.controller import Controller
+    from citywalker.deploy.fusion import build_estimator
+    from citywalker.deploy.navigator import StraightPlanner
+    from citywalker.deploy.robot import SimRobot
+    from citywalker.deploy.route import Route, RouteTracker
+    from citywalker.deploy.runtime import Runtime
+    from citywalker.sim.env import Env
+
+    env = Env(sim_config(ClosedLoopConfig(city_seed=777), 0.0), render=False)
+    robot = SimRobot(env)
+    for scenario, seed in (("right", 2), ("crossing", 3), ("crowd", 17)):
+        robot.reset(seed=seed, scenario=scenario)
+        route = Route.from_latlon(robot.route, robot.geo)
+        tracker = RouteTracker.for_route(route)
+        est = build_estimator("fused", robot.geo, start=tuple(route.local[0]))
+        rt = Runtime(robot, StraightPlanner(1.0), est, tracker, Controller(), plan_hz=2.0)
+        while not robot.done and not tracker.done:
+            rt.step()
+        hits = [c["with"] for c in env.episode.collisions]
+        assert "pedestrian" not in hits, f"{scenario} seed {seed}: {env.episode.outcome} {env.episode.collisions}"
+
+
+def test_a_predicted_arrival_moves_on_from_a_corner_only_close_to_it():
+    """Sub-goals before the last need the arrival prediction within `subgoal_arrival_radius` (2.5 m); the goal keeps
+    `arrival_radius` (5 m)."""
+    from citywalker.deploy.route import RouteTracker
+
+    tr = RouteTracker(np.array([[0.0, 10.0], [10.0, 10.0]]), subgoal_arrival_radius=2.5)
+    assert not tr.update(np.array([0.0, 6.0]), 0.9) and tr.index == 0  # 4 m before the corner: not yet
+    assert tr.update(np.array([0.0, 8.0]), 0.9) and tr.index == 1  # 2 m
+    assert tr.update(np.array([6.0, 10.0]), 0.9) and tr.done  # 4 m from the goal: arrived
+    with pytest.raises(ValueError, match="subgoal_arrival_radius"):
+        RouteTracker(np.zeros((2, 2)), subgoal_arrival_radius=6.0)

@@ -1,0 +1,39 @@
+"""efficientnet-lite0 with `pool="grid3"`: the left / centre / right thirds of the last feature map, each averaged."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from citywalker.models.encoders.base import build_encoder
+
+
+@pytest.fixture(scope="module")
+def encoders():
+    try:
+        return build_encoder("efficientnet-lite0"), build_encoder("efficientnet-lite0-grid3")
+    except RuntimeError as e:  # the weights package is an install requirement; say so rather than fail oddly
+        pytest.skip(str(e))
+
+
+def test_grid3_cells_are_the_averages_of_the_thirds_of_the_feature_map(encoders):
+    avg, grid = encoders
+    x = torch.rand(2, 3, 240, 320, generator=torch.Generator().manual_seed(0))
+    with torch.no_grad():
+        fmap = grid.net.extract_features(grid.preprocess(x))  # (2, 1280, 7, 7) for the 224 × 224 input
+    assert fmap.shape[-1] == 7
+    # adaptive pooling of 7 columns into 3: columns 0–2, 2–4, 4–6 (floor(i·7/3) .. ceil((i+1)·7/3))
+    cells = [fmap[..., a:b].mean(dim=(2, 3)) for a, b in ((0, 3), (2, 5), (4, 7))]
+    want = torch.stack(cells, dim=2).flatten(1)  # per channel: left, centre, right
+    got = grid(x)
+    assert got.shape == (2, 3 * 1280) and grid.dim == 3840
+    torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(avg(x), fmap.mean(dim=(2, 3)), rtol=1e-5, atol=1e-5)
+
+
+def test_grid3_has_its_own_cache_key_and_the_average_keeps_its_old_one(encoders):
+    avg, grid = encoders
+    assert avg.key == "efficientnet-lite0-91dcf3c942"  # caches written before the pool option stay valid
+    assert grid.key.startswith("efficientnet-lite0-grid3-") and grid.key != avg.key
+    with pytest.raises(ValueError, match="pool"):
+        type(avg)(pool="max")
