@@ -8,6 +8,10 @@ On a machine shared with other jobs wall time overstates the cost; the CPU-time 
 second of the clip's worker) is reported beside it.
 
     python bench/label_throughput.py [--seconds 60] [--kitti PATH] [--vo-param KEY=VALUE ...]
+                                     [--reference-vo-param KEY=VALUE ...]
+
+`--reference-vo-param` labels the same video a second time with other opencv parameters (e.g. an earlier
+default) and reports the CPU-time ratio, so a change is judged against a baseline measured in the same run.
 
 The last line of standard output is the JSON.
 """
@@ -125,6 +129,9 @@ def main() -> None:
     ap.add_argument("--rate", type=float, default=5.0, help="pose rate (Hz)")
     ap.add_argument("--kitti", type=Path, default=KITTI)
     ap.add_argument("--vo-param", action="append", default=[], metavar="KEY=VALUE", help="opencv VO parameter")
+    ap.add_argument(
+        "--reference-vo-param", action="append", default=None, metavar="KEY=VALUE", help="parameters of a reference run"
+    )
     args = ap.parse_args()
     if not (args.kitti / "image_0").is_dir():
         raise SystemExit(f"{args.kitti}: KITTI-07 dev frames not found (pass --kitti)")
@@ -137,6 +144,7 @@ def main() -> None:
         encode_s = time.perf_counter() - t0
         base = decode_only(video, args.rate)
         lab = label(video, tmp / "ds", args.rate, args.vo_param)
+        ref = label(video, tmp / "ref", args.rate, args.reference_vo_param) if args.reference_vo_param else None
         peak_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
         size_mb = video.stat().st_size / 2**20
     vo_s = lab["clip_wall_s"]
@@ -162,6 +170,14 @@ def main() -> None:
         "meets_goal_in_cpu_time": rt_cpu >= 10.0,
         "peak_rss_mb_label_process": round(peak_mb, 1),
     }
+    if ref is not None:
+        result["reference"] = {
+            "vo_params": args.reference_vo_param,
+            "label": ref,
+            "realtime_factor_per_core": round(ref["video_s"] / ref["clip_wall_s"], 1),
+            "realtime_factor_per_cpu_second": round(ref["video_s"] / ref["clip_cpu_s"], 1),
+            "cpu_time_vs_reference": round(lab["clip_cpu_s"] / ref["clip_cpu_s"], 3),
+        }
     print(json.dumps(result))
 
 
