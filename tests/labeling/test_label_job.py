@@ -72,7 +72,7 @@ def test_kitti_with_opencv_matches_ground_truth(kitti07, tmp_path):
     print(json.dumps(e.to_dict()))
     assert e.pairs == 80 and e.path_length == pytest.approx(37.95, abs=0.05)
     assert e.rpe_rot_mean_deg <= 0.1
-    assert e.ate_percent <= 0.25 and e.ate_rmse <= 0.1  # the goal; measured 0.100 % (0.038 m), see docs/labeling.md
+    assert e.ate_percent <= 0.25 and e.ate_rmse <= 0.1  # the goal; measured 0.095 % (0.036 m), see docs/labeling.md
     meta = ds.meta(rec.id)
     assert meta["intrinsics_origin"].startswith("calib.txt") and meta["quality"]["tracked_points_mean"] > 100
 

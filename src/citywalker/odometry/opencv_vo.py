@@ -654,8 +654,19 @@ class _Tracker:
         self.row_rel.append(_compose(pose, _inv_w2c(self.kfs[ref])))
 
     def _final_poses(self) -> list[np.ndarray]:
-        """World-to-camera 3×4 of every row: its relative pose applied to its keyframe as last adjusted."""
-        return [_compose(rel, self.kfs[j]) for rel, j in zip(self.row_rel, self.row_kf, strict=True)]
+        """World-to-camera 3×4 of every row: its relative pose applied to its keyframe as last adjusted, and for a
+        row between two keyframes blended (by time) with the same for the next keyframe, so that the
+        adjustment of the next keyframe does not leave a step in the path."""
+        out = [_compose(rel, self.kfs[j]) for rel, j in zip(self.row_rel, self.row_kf, strict=True)]
+        for r, j in enumerate(self.row_kf):
+            if j + 1 >= len(self.kfs) or not self.kf_row[j] < r < self.kf_row[j + 1]:
+                continue
+            r0, r1 = self.kf_row[j], self.kf_row[j + 1]
+            alpha = (self.seg_t[r] - self.seg_t[r0]) / (self.seg_t[r1] - self.seg_t[r0])
+            # the next keyframe's correction: the row keeps its pose relative to where that keyframe was located
+            via_next = _compose(_compose(self.seg_poses[r], _inv_w2c(self.seg_poses[r1])), self.kfs[j + 1])
+            out[r] = _blend(out[r], via_next, alpha)
+        return out
 
     def _count_pure_rotation(self, pa: np.ndarray, pb: np.ndarray, xa: np.ndarray, xb: np.ndarray) -> None:
         """A frame that turns but whose tracks move only as the rotation explains (no parallax)."""
@@ -676,6 +687,13 @@ class _Adjusted:
     xyz: np.ndarray
     bad: np.ndarray
     cost: float
+
+
+def _blend(a: np.ndarray, b: np.ndarray, alpha: float) -> np.ndarray:
+    """World-to-camera 3×4 a … b at fraction alpha: rotation along the geodesic, camera centre on the line."""
+    rot = a[:, :3] @ cv2.Rodrigues(alpha * cv2.Rodrigues(a[:, :3].T @ b[:, :3])[0])[0]
+    centre = (1 - alpha) * (-a[:, :3].T @ a[:, 3]) + alpha * (-b[:, :3].T @ b[:, 3])
+    return np.hstack([rot, (-rot @ centre)[:, None]])
 
 
 def _inv_w2c(p: np.ndarray) -> np.ndarray:
