@@ -84,6 +84,8 @@ class OpenCVVOConfig:
         calib_keyframes: the keyframe of a segment at which k1 is estimated, over all keyframes so far.
         calib_step: spacing of the five k1 values tried (so ±2 steps around the start are searched).
         calib_iterations: most Levenberg–Marquardt steps per adjustment while estimating k1.
+        calib_min_gain: the estimate replaces the start only when it lowers the cost by this fraction (on KITTI-07
+            dev 0.018 beats 0 by 6.6 %); where k1 is barely observable the start is kept.
         seed: OpenCV's random seed for RANSAC, set at the start of every clip (reproducible poses).
         max_width: frames wider than this are scaled down first.
     """
@@ -120,6 +122,7 @@ class OpenCVVOConfig:
     calib_keyframes: int = 12
     calib_step: float = 0.02
     calib_iterations: int = 8
+    calib_min_gain: float = 0.02
     seed: int = 0
     max_width: int | None = 1280
 
@@ -572,6 +575,8 @@ class _Tracker:
         best = self._adjust(0, k1, cfg.calib_iterations)
         if best is None or best.cost > costs.min():
             k1, best = float(ks[np.argmin(costs)]), runs[int(np.argmin(costs))]
+        if best.cost > (1 - cfg.calib_min_gain) * costs[2]:  # no clear gain (e.g. no turn yet): keep the start
+            k1, best = self.k1, runs[2]
         self.k1 = k1
         self.k1_found.append(k1)
         self._apply(best)
