@@ -44,8 +44,9 @@ def bundle_adjust(
 
     Stops after `iterations` steps, or when a step lowers the robust cost by less than `rtol` of it.
     The first `n_fixed` cameras do not move. With `n_fixed == 1` the scale is held instead by keeping the
-    distance between the first two camera centres (to first order, each step). Returns (cams, points,
-    residual norms (K,) in pixels).
+    distance between the first two camera centres (to first order, each step). Observations may come in any
+    order. Returns (cams, points, residual norms (K,) in pixels, in the order given; inf for an observation that
+    was behind its camera at the start and took no part).
     """
     cams = cams.astype(np.float64).copy()
     points = points.astype(np.float64).copy()
