@@ -63,7 +63,7 @@ class ClosedLoopConfig:
         at 1.5 m either way.
     goal_arrival_m: metres; a predicted arrival ends the route only this close to the goal by the robot's own
         estimate (`RouteTracker.arrival_radius`). Below the simulator's 5 m success radius, so that a robot that
-        believes it is 5 m away does not stop 5.3 m away (`stopped_short`); the success check is unchanged.
+        believes it is 5 m away does not stop 5.1 m away (`stopped_short`); the success check is unchanged.
     """
 
     episodes: int = 12
