@@ -18,20 +18,25 @@ from citywalker.demo.parallel import map_items
 from citywalker.demo.runner import Context, argv
 
 
+def walk_fields(ctx: Context) -> dict[str, Any]:
+    """The web-video recording's settings, named as `WalkJob` fields and `sim record-walks` options alike."""
+    v = ctx.plan.video
+    return {
+        "out": ctx.layout.walks,
+        "hours": v.hours,
+        "seed": v.seed,
+        "width": v.width,
+        "height": v.height,
+        "fps": v.fps,
+        "clip_minutes": v.clip_minutes,
+        "driving_fraction": v.driving_fraction,
+    }
+
+
 def walk_job(ctx: Context):
     from citywalker.sim.recorder import WalkJob
 
-    v = ctx.plan.video
-    return WalkJob(
-        out=ctx.layout.walks,
-        hours=v.hours,
-        seed=v.seed,
-        width=v.width,
-        height=v.height,
-        fps=v.fps,
-        clip_minutes=v.clip_minutes,
-        driving_fraction=v.driving_fraction,
-    )
+    return WalkJob(**walk_fields(ctx))
 
 
 def expert_splits(ctx: Context, test: bool) -> tuple[int, str]:
@@ -143,18 +148,8 @@ def _test_set(ctx: Context, failed: int) -> dict[str, Any]:
 
 
 def record_commands(ctx: Context) -> list[list[str]]:
-    v, e = ctx.plan.video, ctx.plan.expert
-    walks = argv(
-        "citywalker sim record-walks",
-        out=ctx.layout.walks,
-        hours=v.hours,
-        seed=v.seed,
-        width=v.width,
-        height=v.height,
-        fps=v.fps,
-        clip_minutes=v.clip_minutes,
-        driving_fraction=v.driving_fraction,
-    )
+    e = ctx.plan.expert
+    walks = argv("citywalker sim record-walks", **walk_fields(ctx))
     experts = []
     for test in (False, True):
         job = expert_job(ctx, test)
