@@ -62,8 +62,9 @@ class ClosedLoopConfig:
         close to it (`RouteTracker.subgoal_arrival_radius`). The baseline has no arrival prediction and moves on
         at 1.5 m either way.
     goal_arrival_m: metres; a predicted arrival ends the route only this close to the goal by the robot's own
-        estimate (`RouteTracker.arrival_radius`). Below the simulator's 5 m success radius, so that a robot that
-        believes it is 5 m away does not stop 5.1 m away (`stopped_short`); the success check is unchanged.
+        estimate (`RouteTracker.arrival_radius`). Well below the simulator's 5 m success radius, leaving room
+        for the position error: with 4 m and GPS σ 2.5 m the policy stopped 5.1–5.6 m from the goal
+        (`stopped_short`); the success check is unchanged.
     """
 
     episodes: int = 12
@@ -85,7 +86,7 @@ class ClosedLoopConfig:
     odometry_drift: float = 0.02
     plot_episodes: int = 4
     subgoal_arrival_m: float = 2.5
-    goal_arrival_m: float = 4.0
+    goal_arrival_m: float = 2.5
 
     def validate(self) -> None:
         if self.episodes < 1:
