@@ -109,8 +109,7 @@ class PathFollower:
         return float(np.interp(s, self.prof_s, self.prof_o))
 
     def target_at(self, s: float) -> np.ndarray:
-        h = self.path.heading_at(s)
-        return self.path.at(s) + self.offset_at(s) * np.array([math.cos(h), -math.sin(h)])
+        return self.path.at(s) + self.offset_at(s) * self._right(s)
 
     @property
     def done(self) -> bool:
@@ -141,6 +140,7 @@ class PathFollower:
         self.crowd.set_pref(self.agent, float(v[0]), float(v[1]))
 
     def _right(self, s: float) -> np.ndarray:
+        """Unit vector to the right of the path's direction at arc length s."""
         h = self.path.heading_at(s)
         return np.array([math.cos(h), -math.sin(h)])
 
