@@ -486,8 +486,7 @@ class _Tracker:
         tid, xyz = self.tid[has], self.xyz[has]
         found = np.zeros(len(tid), bool)
         if len(self.map_tid):
-            pos = np.minimum(np.searchsorted(self.map_tid, tid), len(self.map_tid) - 1)
-            found = self.map_tid[pos] == tid
+            pos, found = _lookup(self.map_tid, tid)
             self.map_xyz[pos[found]] = xyz[found]
         if (~found).any():
             t_all = np.concatenate([self.map_tid, tid[~found]])
@@ -503,8 +502,8 @@ class _Tracker:
         cam_idx, pt_idx, uv = [], [], []
         for c, j in enumerate(range(first, len(self.kfs))):
             ids, pix = self.kf_obs[j]
-            pos = np.minimum(np.searchsorted(self.map_tid, ids), len(self.map_tid) - 1)
-            found = np.nonzero(self.map_tid[pos] == ids)[0]
+            pos, hit = _lookup(self.map_tid, ids)
+            found = np.nonzero(hit)[0]
             cam_idx.append(np.full(len(found), c))
             pt_idx.append(pos[found])
             uv.append(pix[found])
@@ -533,8 +532,8 @@ class _Tracker:
         for c, j in enumerate(range(a.first, len(self.kfs))):
             self.kfs[j] = a.cams[c]
         self.rvec, self.tvec = cv2.Rodrigues(a.cams[-1][:, :3])[0].ravel(), a.cams[-1][:, 3].copy()
-        pos = np.minimum(np.searchsorted(self.map_tid, self.tid), len(self.map_tid) - 1)
-        live = (self.map_tid[pos] == self.tid) & ~np.isnan(self.xyz[:, 0])
+        pos, hit = _lookup(self.map_tid, self.tid)
+        live = hit & ~np.isnan(self.xyz[:, 0])
         self.xyz[live] = self.map_xyz[pos[live]]
         self._keep(~(live & a.bad[pos]))
         self.map_tid, self.map_xyz = self.map_tid[~a.bad], self.map_xyz[~a.bad]
@@ -692,6 +691,13 @@ class _Adjusted:
     xyz: np.ndarray
     bad: np.ndarray
     cost: float
+
+
+def _lookup(sorted_ids: np.ndarray, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For each of `ids`: its index in the sorted, non-empty `sorted_ids` (clipped to the last), and whether it
+    is there."""
+    pos = np.minimum(np.searchsorted(sorted_ids, ids), len(sorted_ids) - 1)
+    return pos, sorted_ids[pos] == ids
 
 
 def _blend(a: np.ndarray, b: np.ndarray, alpha: float) -> np.ndarray:
