@@ -111,3 +111,32 @@ def test_route_validation():
         Route.from_latlon([(40.0, float("nan"))])
     with pytest.raises(ValueError, match="finite"):
         RouteTracker(np.zeros((1, 2))).update(np.array([np.nan, 0.0]), 0.5)
+
+
+def _local_route(points) -> Route:
+    geo = GeoReference(40.7306, -73.9866)
+    return Route.from_latlon(geo.to_latlon(np.asarray(points, dtype=float)), geo)
+
+
+def test_simplified_keeps_the_corners_and_drops_points_along_straight_legs():
+    # an L: 10 m spacing north for 40 m, then east for 30 m; one point 0.3 m off the second leg's line
+    pts = [(0, 0), (0, 10), (0, 20), (0, 30), (0, 40), (10, 40), (20, 40.3), (30, 40)]
+    route = _local_route(pts)
+    kept = route.simplified(0.5).local
+    np.testing.assert_allclose(kept, [(0, 0), (0, 40), (30, 40)], atol=1e-6)
+    assert route.simplified(0.2).local.shape == (4, 2)  # 0.3 m is more than the tolerance: the bump stays
+    with pytest.raises(ValueError, match="tolerance_m"):
+        route.simplified(-1.0)
+
+
+def test_lookahead_target_walks_along_the_leg_and_stops_at_the_sub_goal():
+    tr = RouteTracker(np.array([(0.0, 0.0), (0.0, 40.0), (30.0, 40.0)]), target_lookahead_m=15.0)
+    assert tr.target(np.array([0.0, 0.0])).tolist() == [0.0, 0.0]  # the start itself is the first sub-goal
+    tr.update(np.array([0.0, 0.0]), None)  # reached (within 1.5 m): the leg to (0, 40) begins
+    # 2 m right of the line, 10 m along: the target is 15 m further along the line, not beside the robot
+    np.testing.assert_allclose(tr.target(np.array([2.0, 10.0])), [0.0, 25.0])
+    np.testing.assert_allclose(tr.target(np.array([0.0, 30.0])), [0.0, 40.0])  # never past the corner
+    np.testing.assert_allclose(tr.target(np.array([0.0, -5.0])), [0.0, 15.0])  # behind the leg's start
+    assert RouteTracker(tr.waypoints).target(np.array([2.0, 10.0])).tolist() == [0.0, 0.0]
+    with pytest.raises(ValueError, match="target_lookahead_m"):
+        RouteTracker(tr.waypoints, target_lookahead_m=0.0)

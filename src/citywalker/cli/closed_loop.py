@@ -31,6 +31,15 @@ def register(sub) -> None:
     p.add_argument("--max-time", type=float, default=d.max_time, help="seconds per episode (0 = automatic)")
     p.add_argument("--step-length", type=float, default=d.step_length, help="robot metres per label step")
     p.add_argument("--plan-hz", type=float, default=d.plan_hz, help="policy re-plan rate (0 = every control step)")
+    p.add_argument(
+        "--route-simplify", type=float, default=d.route_simplify_m, help="drop waypoints this close to a line (m)"
+    )
+    p.add_argument(
+        "--target-lookahead",
+        type=float,
+        default=d.target_lookahead_m,
+        help="head for the route point this far ahead, not past the sub-goal (m; 0 = the sub-goal)",
+    )
     p.add_argument("--plot-episodes", type=int, default=d.plot_episodes, help="episodes per planner in the plot")
     add_threads_option(p)
     p.add_argument("--out", type=Path, default=Path("closed-loop"), help="output folder (re-runs resume)")
@@ -54,6 +63,8 @@ def run(args) -> int:
         max_time=args.max_time,
         step_length=args.step_length,
         plan_hz=args.plan_hz,
+        route_simplify_m=args.route_simplify,
+        target_lookahead_m=args.target_lookahead,
         plot_episodes=args.plot_episodes,
     )
     try:

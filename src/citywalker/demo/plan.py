@@ -74,15 +74,17 @@ class ExpertPlan:
         fps: frame rate of the expert videos.
         pose_hz: rate of the expert poses (= the label rate: only those frames are encoded).
         seed / test_seed: seeds of the fine-tuning and of the test recording.
-        train_scenarios: route kinds cycled over the fine-tuning runs; the critical ones (crossing, crowd,
-            detour) twice, so fine-tuning sees more of what the straight-to-target floor fails at. The test runs
-            cycle through the six kinds once each.
+        train_scenarios: route kinds cycled over the fine-tuning runs: every other one a detour, crossings and
+            crowds twice per cycle, so fine-tuning sees more of what the straight-to-target floor fails at (a
+            detour route holds one swerve of a few seconds; with 7 of them the policy got around 2 of 6
+            construction zones in closed loop, with 43 4 of 6). The test runs cycle through the six kinds once
+            each.
         push_every_s / push_m: pushes off the path in the fine-tuning runs (mean seconds between them, largest
             sideways push; `ExpertJob`, DART-style noise injection): the expert never leaves its path, so without
             them the data has no example of getting back onto it. Never in the test runs.
     """
 
-    train_clips: int = 30
+    train_clips: int = 60
     val_clips: int = 2
     test_clips: int = 10
     width: int = 320
@@ -93,14 +95,19 @@ class ExpertPlan:
     test_seed: int = 2
     train_scenarios: tuple[str, ...] = (
         "forward",
+        "detour",
         "crossing",
+        "detour",
         "crowd",
         "detour",
         "left",
+        "detour",
         "crossing",
+        "detour",
         "crowd",
         "detour",
         "right",
+        "detour",
     )
     push_every_s: float = 10.0
     push_m: float = 1.2
@@ -119,7 +126,9 @@ class TrainPlan:
         heading_aug_prob / heading_aug_deg: the samples' heading augmentation (target and future rotated
             together, `SampleConfig`): without it the policy learned to ignore its target and drove straight past
             every corner in closed loop.
-        encoder: the frozen image encoder.
+        encoder: the frozen image encoder. `efficientnet-lite0-grid3` (left / centre / right thirds of the
+            feature map): a ridge regression from two frames' features to the expert's sideways move 5 s ahead
+            reached R² 0.56 in unseen cities with it, −0.3 with the globally pooled `efficientnet-lite0`.
     """
 
     width: int = 128
@@ -127,14 +136,14 @@ class TrainPlan:
     heads: int = 4
     ff_dim: int = 512
     pretrain_epochs: int = 40
-    finetune_epochs: int = 40
+    finetune_epochs: int = 25
     pretrain_lr: float = 5e-4
     finetune_lr: float = 3e-4
     batch_size: int = 32
     stride: int = 1
     heading_aug_prob: float = 0.5
     heading_aug_deg: float = 25.0
-    encoder: str = "efficientnet-lite0"
+    encoder: str = "efficientnet-lite0-grid3"
 
 
 @dataclass

@@ -65,6 +65,10 @@ class ClosedLoopConfig:
         estimate (`RouteTracker.arrival_radius`). Well below the simulator's 5 m success radius, leaving room
         for the position error: with 4 m and GPS σ 2.5 m the policy stopped 5.1–5.6 m from the goal
         (`stopped_short`); the success check is unchanged.
+    route_simplify_m: metres; the route's waypoints that lie this close to the line through their neighbours
+        are dropped (`Route.simplified`; 0 keeps all). The simulator puts one every 10 m.
+    target_lookahead_m: metres; both planners head for the point this far ahead along the leg to the sub-goal
+        (`RouteTracker.target_lookahead_m`; 0 = the sub-goal itself).
     """
 
     episodes: int = 12
@@ -87,6 +91,8 @@ class ClosedLoopConfig:
     plot_episodes: int = 4
     subgoal_arrival_m: float = 2.5
     goal_arrival_m: float = 2.5
+    route_simplify_m: float = 1.0
+    target_lookahead_m: float = 30.0
 
     def validate(self) -> None:
         if self.episodes < 1:
@@ -103,6 +109,8 @@ class ClosedLoopConfig:
             raise ValueError("position_source must be gps, odometry or fused")
         if self.step_length <= 0 or self.max_v <= 0 or self.max_omega <= 0 or self.control_hz <= 0:
             raise ValueError("step_length, max_v, max_omega and control_hz must be > 0")
+        if self.route_simplify_m < 0 or self.target_lookahead_m < 0:
+            raise ValueError("route_simplify_m and target_lookahead_m must be ≥ 0")
 
 
 @dataclass
@@ -155,8 +163,13 @@ def run_episode(robot: SimRobot, planner, cfg: ClosedLoopConfig, name: str, nois
     t0 = time.perf_counter()
     robot.reset(seed=seed, scenario=scenario)
     route = Route.from_latlon(robot.route, robot.geo)
+    if cfg.route_simplify_m > 0:
+        route = route.simplified(cfg.route_simplify_m)
     tracker = RouteTracker.for_route(
-        route, arrival_radius=cfg.goal_arrival_m, subgoal_arrival_radius=cfg.subgoal_arrival_m
+        route,
+        arrival_radius=cfg.goal_arrival_m,
+        subgoal_arrival_radius=cfg.subgoal_arrival_m,
+        target_lookahead_m=cfg.target_lookahead_m or None,
     )
     kwargs = {"start": tuple(route.local[0])} if cfg.start_known and cfg.position_source != "gps" else {}
     estimator = build_estimator(cfg.position_source, robot.geo, **kwargs)

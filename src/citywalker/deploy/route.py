@@ -7,7 +7,10 @@ goes through `citywalker.geometry.GeoReference`.
 `RouteTracker` holds the current sub-goal. It advances when the policy predicts arrival *and* the robot is
 within `arrival_radius` metres of the sub-goal (a false positive far away must not skip a waypoint), or when
 the robot is within `reach_radius` regardless of the prediction. The route succeeds when the last waypoint is
-reached that way (the paper's criterion: arrival predicted within 5 m of the final target).
+reached that way (the paper's criterion: arrival predicted within 5 m of the final target). With
+`target_lookahead_m` the planner is handed a point that far ahead along the leg to the sub-goal (`target()`),
+and `Route.simplified` drops the waypoints along straight legs: the policy was trained with targets 10–50 steps
+away, not the 2–10 m of a densely sampled route.
 """
 
 from __future__ import annotations
@@ -66,6 +69,44 @@ class Route:
 
     def __len__(self) -> int:
         return len(self.latlon)
+
+    def simplified(self, tolerance_m: float) -> Route:
+        """The route without the waypoints that lie within `tolerance_m` of the line through the kept ones
+        (Douglas–Peucker on the local metres; the first and last points always stay). Navigation apps and the
+        simulator put points every few metres along a straight street; the policy was trained with targets
+        10–50 steps away, so such points are no sub-goals worth stopping for — the corners are."""
+        if tolerance_m < 0:
+            raise ValueError(f"Route.simplified: tolerance_m must be ≥ 0, got {tolerance_m}")
+        keep = _douglas_peucker(self.local, tolerance_m)
+        return Route(latlon=self.latlon[keep], geo=self.geo)
+
+
+def _douglas_peucker(points: np.ndarray, tolerance: float) -> np.ndarray:
+    """Indices (sorted) of the points Douglas–Peucker keeps at `tolerance` metres."""
+    n = len(points)
+    if n <= 2:
+        return np.arange(n)
+    keep = np.zeros(n, dtype=bool)
+    keep[[0, n - 1]] = True
+    stack = [(0, n - 1)]
+    while stack:
+        i, j = stack.pop()
+        if j - i < 2:
+            continue
+        a, b = points[i], points[j]
+        ab = b - a
+        rel = points[i + 1 : j] - a
+        length = float(np.hypot(*ab))
+        if length < 1e-9:
+            dist = np.hypot(rel[:, 0], rel[:, 1])
+        else:
+            dist = np.abs(ab[0] * rel[:, 1] - ab[1] * rel[:, 0]) / length
+        k = int(np.argmax(dist))
+        if dist[k] > tolerance:
+            m = i + 1 + k
+            keep[m] = True
+            stack += [(i, m), (m, j)]
+    return np.flatnonzero(keep)
 
 
 # --------------------------------------------------------------------------------------------- readers
@@ -180,6 +221,9 @@ class RouteTracker:
             The arrival head is trained to fire up to 10 label steps before its target, so with a 5 m gate the
             robot moved on to the next sub-goal 5 m before a corner and cut the corner into the building on the
             inside of a right turn.
+        target_lookahead_m: metres; when set, `target()` is the point this far ahead of the robot along the
+            leg to the current sub-goal (never past it) instead of the sub-goal itself. The policy was trained
+            with targets 10–50 steps ahead; a sub-goal 2–10 m away is outside that range.
     """
 
     waypoints: np.ndarray
@@ -187,6 +231,7 @@ class RouteTracker:
     reach_radius: float = 1.5
     arrival_threshold: float = 0.5
     subgoal_arrival_radius: float | None = None
+    target_lookahead_m: float | None = None
     index: int = 0
     done: bool = False
     rejected_arrivals: int = field(default=0)
@@ -200,6 +245,8 @@ class RouteTracker:
         sub = self.subgoal_arrival_radius
         if sub is not None and not self.reach_radius <= sub <= self.arrival_radius:
             raise ValueError("RouteTracker: subgoal_arrival_radius must lie between reach_radius and arrival_radius")
+        if self.target_lookahead_m is not None and self.target_lookahead_m <= 0:
+            raise ValueError("RouteTracker: target_lookahead_m must be > 0 (or None: the sub-goal itself)")
 
     @classmethod
     def for_route(cls, route: Route, **kwargs) -> RouteTracker:
@@ -213,6 +260,21 @@ class RouteTracker:
     @property
     def is_last(self) -> bool:
         return self.index == len(self.waypoints) - 1
+
+    def target(self, position: np.ndarray) -> np.ndarray:
+        """(2,) where the planner should head: the sub-goal, or with `target_lookahead_m` the point that far
+        ahead of `position`'s projection on the leg from the previous waypoint to the sub-goal."""
+        goal = self.goal
+        if self.target_lookahead_m is None or self.index == 0:
+            return goal
+        start = self.waypoints[self.index - 1]
+        leg = goal - start
+        length = float(np.hypot(*leg))
+        if length < 1e-9:
+            return goal
+        along = float(np.dot(np.asarray(position, dtype=np.float64) - start, leg)) / length
+        ahead = max(along, 0.0) + self.target_lookahead_m
+        return goal if ahead >= length else start + leg * (ahead / length)
 
     def distance(self, position: np.ndarray) -> float:
         """Metres from `position` (east, north) to the current sub-goal."""

@@ -66,7 +66,7 @@ class Runtime:
         new_plan, status = False, None
         if not self.tracker.done and self._due(reading.frame_t):
             try:
-                self.plan = self.planner.plan(reading.frame_t, reading.frame, pose, self.tracker.goal)
+                self.plan = self.planner.plan(reading.frame_t, reading.frame, pose, self.tracker.target(pose.xy))
                 new_plan, self._replan = True, False
             except StaleInputError as e:
                 status, stop = f"stale_position: {e}", "stale_position"
