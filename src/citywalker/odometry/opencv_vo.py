@@ -529,16 +529,6 @@ class _Tracker:
         bad[np.nonzero(use)[0][remap[pt_idx[o]][err > 2 * self.cfg.reproj_max_px]]] = True
         return _Adjusted(first, cams, np.nonzero(use)[0], pts, bad, cost)
 
-    def _holds_scale(self, first: int) -> bool:
-        """Whether the two fixed keyframes of a window starting at `first` are far enough apart to hold its scale.
-
-        Why: a walker standing at a light and looking around makes keyframes (points leave the view) at one
-        place; with the two fixed ones almost coincident the scale is free and the adjustment shrank it (a 90 s
-        walk lost 10× of its scale within 30 s: ATE 0.18 m → 18 m). Such windows are left unadjusted."""
-        centres = np.array([-c[:, :3].T @ c[:, 3] for c in self.kfs[first:]])
-        spread = np.linalg.norm(centres - centres[0], axis=1)
-        return bool(spread[1] > 0 and spread[1] >= MIN_FIXED_BASELINE * spread.max())
-
     def _apply(self, a: _Adjusted) -> None:
         """Take an adjustment's keyframes and points; points that still disagree leave the map with their tracks."""
         self.map_xyz[a.points] = a.xyz
@@ -562,7 +552,8 @@ class _Tracker:
         seen = np.unique(np.concatenate([self.kf_obs[j][0] for j in range(first_kept, n)]))
         keep = np.isin(self.map_tid, seen, assume_unique=True)
         self.map_tid, self.map_xyz = self.map_tid[keep], self.map_xyz[keep]
-        a = self._adjust(first, self.k1, cfg.ba_iterations) if cfg.ba_window >= 3 and self._holds_scale(first) else None
+        adjustable = cfg.ba_window >= 3 and holds_scale(self.kfs[first:])
+        a = self._adjust(first, self.k1, cfg.ba_iterations) if adjustable else None
         if a is not None:
             self._apply(a)
 
@@ -704,6 +695,18 @@ class _Adjusted:
     xyz: np.ndarray
     bad: np.ndarray
     cost: float
+
+
+def holds_scale(keyframes: list[np.ndarray]) -> bool:
+    """Whether the two oldest of these world-to-camera [R | t] keyframes (the ones an adjustment window keeps
+    fixed) are far enough apart to hold the window's scale.
+
+    Why: a walker standing at a light and looking around makes keyframes (points leave the view) at one place;
+    with the two fixed ones almost coincident the scale is free and the adjustment shrank it (a 90 s walk lost
+    10× of its scale within 30 s: ATE 0.18 m → 18 m). Such windows are left unadjusted."""
+    centres = np.array([-c[:, :3].T @ c[:, 3] for c in keyframes])
+    spread = np.linalg.norm(centres - centres[0], axis=1)
+    return bool(spread[1] > 0 and spread[1] >= MIN_FIXED_BASELINE * spread.max())
 
 
 def _lookup(sorted_ids: np.ndarray, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
