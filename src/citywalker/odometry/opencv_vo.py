@@ -38,7 +38,7 @@ from citywalker.odometry.base import ClipSpan, OdometryBackend, OdometryResult, 
 from citywalker.odometry.bundle import bundle_adjust
 
 # the two fixed keyframes of a sliding adjustment window must be at least this share of its extent apart
-MIN_FIXED_BASELINE = 0.1
+MIN_FIXED_BASELINE = 0.05
 
 
 @dataclass
