@@ -16,7 +16,7 @@ STAGES = [
         record.record_commands,
     ),
     Stage("label", "label the videos with VO and score the labels", label.label_videos, label.label_commands),
-    Stage("features", "cache efficientnet-lite0 features", features.cache_all, features.cache_commands),
+    Stage("features", "cache the frozen encoder's features", features.cache_all, features.cache_commands),
     Stage("pretrain", "pre-train on the pseudo-labelled videos (zero-shot)", train.pretrain, train.pretrain_commands),
     Stage("finetune", "fine-tune on the expert runs", train.finetune, train.finetune_commands),
     Stage("evaluate", "offline benchmark (Table 1, Table 4)", offline.evaluate_offline, offline.offline_commands),

@@ -703,7 +703,7 @@ def holds_scale(keyframes: list[np.ndarray]) -> bool:
 
     Why: a walker standing at a light and looking around makes keyframes (points leave the view) at one place;
     with the two fixed ones almost coincident the scale is free and the adjustment shrank it (a 90 s walk lost
-    10× of its scale within 30 s: ATE 0.18 m → 18 m). Such windows are left unadjusted."""
+    10× of its scale within 30 s: ATE 18 m, 0.6 m with this check). Such windows are left unadjusted."""
     centres = np.array([-c[:, :3].T @ c[:, 3] for c in keyframes])
     spread = np.linalg.norm(centres - centres[0], axis=1)
     return bool(spread[1] > 0 and spread[1] >= MIN_FIXED_BASELINE * spread.max())
