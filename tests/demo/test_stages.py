@@ -61,16 +61,19 @@ def test_every_printed_command_is_one_the_cli_accepts(tmp_path: Path):
 def test_stages_run_once_and_redo_on_request(tmp_path: Path, capsys):
     calls = []
 
-    def work(ctx):
-        calls.append(1)
+    def work_resumable(ctx):  # like the real jobs: skips what is already on disk
+        out = tmp_path / "a-out"
+        if not out.exists():
+            calls.append(1)
+            out.mkdir()
         return {"line": "made"}
 
-    stages = [Stage("a", "first", work, lambda ctx: [["citywalker", "x"]])]
+    stages = [Stage("a", "first", work_resumable, lambda ctx: [["citywalker", "x"]], lambda ctx: [tmp_path / "a-out"])]
     ctx = Context(make_plan("tiny"), Layout(tmp_path), progress=False)
     run_stages(ctx, stages)
     run_stages(ctx, stages)
     assert len(calls) == 1 and "complete" in capsys.readouterr().out
-    run_stages(ctx, stages, redo=["a"])
+    run_stages(ctx, stages, redo=["a"])  # the redo removes the stage's outputs first, so the work is done again
     assert len(calls) == 2 and ctx.summary("a")["line"] == "made"
     with pytest.raises(ValueError, match="unknown stage"):
         run_stages(ctx, stages, only=["b"])

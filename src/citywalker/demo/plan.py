@@ -77,8 +77,8 @@ class ExpertPlan:
         train_scenarios: route kinds cycled over the fine-tuning runs: every other one a detour, crossings and
             crowds twice per cycle, so fine-tuning sees more of what the straight-to-target floor fails at (a
             detour route holds one swerve of a few seconds; with 7 of them the policy got around 2 of 6
-            construction zones in closed loop, with 43 4 of 6). The test runs cycle through the six kinds once
-            each.
+            construction zones in closed loop, with 43 4 of 6, both with the runtime's 30 m look-ahead
+            target). The test runs cycle through the six kinds once each.
         push_every_s / push_m: pushes off the path in the fine-tuning runs (mean seconds between them, largest
             sideways push; `ExpertJob`, DART-style noise injection): the expert never leaves its path, so without
             them the data has no example of getting back onto it. Never in the test runs.

@@ -12,9 +12,11 @@ from __future__ import annotations
 import json
 import resource
 import shlex
+import shutil
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from citywalker.atomic import atomic_write_json
@@ -40,12 +42,15 @@ class Context:
 
 @dataclass(frozen=True)
 class Stage:
-    """One step of the demo. `run` does the work and returns its summary; `commands` are its CLI equivalent."""
+    """One step of the demo. `run` does the work and returns its summary; `commands` are its CLI equivalent;
+    `outputs` are the paths it writes, removed before a redo (the jobs underneath skip finished work, so a redo
+    over old outputs would change nothing)."""
 
     name: str
     title: str
     run: Callable[[Context], dict[str, Any]]
     commands: Callable[[Context], list[list[str]]]
+    outputs: Callable[[Context], list[Path]] = lambda ctx: []
 
 
 class ShellGlob(str):
@@ -100,6 +105,11 @@ def run_stages(
             print(f"    complete ({marker}); skipped", flush=True)
             out.append(json.loads(marker.read_text()))
             continue
+        if redo and stage.name in redo:
+            marker.unlink(missing_ok=True)
+            for path in stage.outputs(ctx):
+                print(f"    removing {path} (redo)", flush=True)
+                shutil.rmtree(path) if path.is_dir() else path.unlink(missing_ok=True)
         t0, c0 = time.perf_counter(), cpu_seconds()
         summary = stage.run(ctx)
         wall, cpu = time.perf_counter() - t0, cpu_seconds() - c0

@@ -91,8 +91,8 @@ class ClosedLoopConfig:
     plot_episodes: int = 4
     subgoal_arrival_m: float = 2.5
     goal_arrival_m: float = 2.5
-    route_simplify_m: float = 1.0
-    target_lookahead_m: float = 30.0
+    route_simplify_m: float = 0.0
+    target_lookahead_m: float = 0.0
 
     def validate(self) -> None:
         if self.episodes < 1:
