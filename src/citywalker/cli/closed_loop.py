@@ -32,7 +32,10 @@ def register(sub) -> None:
     p.add_argument("--step-length", type=float, default=d.step_length, help="robot metres per label step")
     p.add_argument("--plan-hz", type=float, default=d.plan_hz, help="policy re-plan rate (0 = every control step)")
     p.add_argument(
-        "--route-simplify", type=float, default=d.route_simplify_m, help="drop waypoints this close to a line (m)"
+        "--route-simplify",
+        type=float,
+        default=d.route_simplify_m,
+        help="drop waypoints this close to a line (m; 0 = keep all)",
     )
     p.add_argument(
         "--target-lookahead",
