@@ -109,7 +109,10 @@ def run_stages(
             marker.unlink(missing_ok=True)
             for path in stage.outputs(ctx):
                 print(f"    removing {path} (redo)", flush=True)
-                shutil.rmtree(path) if path.is_dir() else path.unlink(missing_ok=True)
+                if path.is_dir():
+                    shutil.rmtree(path)
+                else:
+                    path.unlink(missing_ok=True)
         t0, c0 = time.perf_counter(), cpu_seconds()
         summary = stage.run(ctx)
         wall, cpu = time.perf_counter() - t0, cpu_seconds() - c0
