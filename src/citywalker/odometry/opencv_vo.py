@@ -704,7 +704,7 @@ def holds_scale(keyframes: list[np.ndarray]) -> bool:
     Why: a walker standing at a light and looking around makes keyframes (points leave the view) at one place;
     with the two fixed ones almost coincident the scale is free and the adjustment shrank it (a 90 s walk lost
     10× of its scale within 30 s: ATE 18 m, 0.6 m with this check). Such windows are left unadjusted."""
-    centres = np.array([-c[:, :3].T @ c[:, 3] for c in keyframes])
+    centres = np.array([_centre(c) for c in keyframes])
     spread = np.linalg.norm(centres - centres[0], axis=1)
     return bool(spread[1] > 0 and spread[1] >= MIN_FIXED_BASELINE * spread.max())
 
@@ -716,16 +716,21 @@ def _lookup(sorted_ids: np.ndarray, ids: np.ndarray) -> tuple[np.ndarray, np.nda
     return pos, sorted_ids[pos] == ids
 
 
+def _centre(p: np.ndarray) -> np.ndarray:
+    """Camera centre (world coordinates) of a world-to-camera 3×4 [R | t]: −Rᵀt."""
+    return -p[:, :3].T @ p[:, 3]
+
+
 def _blend(a: np.ndarray, b: np.ndarray, alpha: float) -> np.ndarray:
     """World-to-camera 3×4 a … b at fraction alpha: rotation along the geodesic, camera centre on the line."""
     rot = a[:, :3] @ cv2.Rodrigues(alpha * cv2.Rodrigues(a[:, :3].T @ b[:, :3])[0])[0]
-    centre = (1 - alpha) * (-a[:, :3].T @ a[:, 3]) + alpha * (-b[:, :3].T @ b[:, 3])
+    centre = (1 - alpha) * _centre(a) + alpha * _centre(b)
     return np.hstack([rot, (-rot @ centre)[:, None]])
 
 
 def _inv_w2c(p: np.ndarray) -> np.ndarray:
     """Inverse of a rigid 3×4 [R | t]."""
-    return np.hstack([p[:, :3].T, (-p[:, :3].T @ p[:, 3])[:, None]])
+    return np.hstack([p[:, :3].T, _centre(p)[:, None]])
 
 
 def _compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -737,5 +742,5 @@ def _inv34(p: np.ndarray) -> np.ndarray:
     """World-to-camera 3×4 → camera-to-world 4×4."""
     out = np.eye(4)
     out[:3, :3] = p[:, :3].T
-    out[:3, 3] = -p[:, :3].T @ p[:, 3]
+    out[:3, 3] = _centre(p)
     return out
