@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from citywalker.dataset.format import Dataset
+from citywalker.dataset.format import Dataset, DatasetError
 from citywalker.dataset.gps import format_gps
 from citywalker.dataset.samples import SampleConfig, SampleIndex, build_eval_set, draw_sample, label_grid
 from citywalker.geometry import GeoReference, make_pose, rotvec_to_rot
@@ -214,3 +214,63 @@ def test_gps_history_matches_the_pose_history(make_dataset, paths):
             np.testing.assert_allclose(b.waypoints, a.waypoints, atol=1e-9)
             if heading == "poses" or not (9 <= b.t <= 15):  # the fixes' heading lags at the corner
                 np.testing.assert_allclose(b.coords, a.coords, atol=1e-3)  # GPS files keep 0.1 mm
+
+
+def _z_up_poses(en: np.ndarray, heading: np.ndarray) -> np.ndarray:
+    """Camera-to-world poses at east / north points `en` (world z up, 0.5 m eye height) facing `heading`
+    (radians from north towards east), as the simulator writes them."""
+    r = np.zeros((len(en), 3, 3))
+    for i, h in enumerate(heading):
+        right = [math.cos(h), -math.sin(h), 0.0]
+        fwd = [math.sin(h), math.cos(h), 0.0]
+        r[i] = np.stack([right, [0.0, 0.0, -1.0], fwd], axis=1)
+    return make_pose(r, np.column_stack([en, np.full(len(en), 0.5)]))
+
+
+def test_route_targets_lie_on_the_route_where_the_walk_leaves_it(make_dataset):
+    """A route due north (waypoints every 10 m); the walk sidesteps 1 m east between 20 and 30 m, as around a
+    construction zone. A route target is the route point level with the walked position k steps ahead."""
+    ref = GeoReference(40.73, -73.99)
+    t = np.arange(0.0, 60.01, 0.2)
+    north = t.copy()
+    east = np.interp(north, [0, 18, 20, 30, 32, 100], [0, 0, 1, 1, 0, 0])
+    poses = _z_up_poses(np.column_stack([east, north]) + [100.0, 50.0], np.zeros(len(t)))
+    route = ref.to_latlon(np.column_stack([np.full(7, 100.0), 50.0 + np.arange(0, 61, 10.0)])).tolist()
+    ds = Dataset(
+        make_dataset(
+            {"e": Trajectory(t, poses)},
+            kind="expert",
+            geo_reference=[40.73, -73.99],
+            meta_extra={"e": {"route": route}},
+        )
+    )
+    cfg = SampleConfig(noise_std=0.0, stride=1, route_target_prob=1.0)
+    tr = SampleIndex.build(ds, None, cfg).tracks[0]
+    m = tr.step_length  # metres per step: a little over 1 (the sidestep)
+    # at t = 10 s (on the route, facing north) the target 15 steps ahead: walked (1, 15), on the route (0, 15)
+    on_route = draw_sample(tr, 10, FixedRng(u=0.5, k=15), cfg, augment=True)
+    walked = draw_sample(tr, 10, FixedRng(u=0.5, k=15), cfg, augment=False)
+    np.testing.assert_allclose(walked.coords[5] * m, [1.0, 15.0], atol=1e-5)
+    np.testing.assert_allclose(on_route.coords[5] * m, [0.0, 15.0], atol=1e-5)
+    np.testing.assert_allclose(on_route.waypoints, walked.waypoints)  # the waypoints stay the walked ones
+    # inside the sidestep (t = 25 s, 1 m east of the route) the target 5 steps on lies 1 m to the left
+    left = draw_sample(tr, 25, FixedRng(u=0.1, k=5), cfg, augment=True)
+    np.testing.assert_allclose(left.coords[5] * m, [-1.0, 5.0], atol=1e-5)
+    # off by default and in evaluation draws; target noise adds σ·n in step units
+    noisy = SampleConfig(noise_std=0.0, stride=1, target_noise_std=0.5)
+    s = draw_sample(tr, 10, FixedRng(u=0.5, k=15, noise=np.array([2.0, -1.0])), noisy, augment=True)
+    np.testing.assert_allclose(s.coords[5], np.array([1.0, 15.0]) / m + [1.0, -0.5], atol=1e-5)
+    # a clip without a route, or poses that are not level east / north metres, is refused by name
+    bare = Dataset(make_dataset({"b": Trajectory(t, poses)}, kind="expert", geo_reference=[40.73, -73.99]))
+    with pytest.raises(DatasetError, match=r"b\.json.*route"):
+        SampleIndex.build(bare, None, cfg)
+    y_down = Dataset(
+        make_dataset(
+            {"y": Trajectory(t, _tilt(poses, 0.0))},
+            kind="expert",
+            geo_reference=[40.73, -73.99],
+            meta_extra={"y": {"route": route}},
+        )
+    )
+    with pytest.raises(DatasetError, match=r"y\.json.*east / north"):
+        SampleIndex.build(y_down, None, cfg)

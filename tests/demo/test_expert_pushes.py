@@ -105,3 +105,47 @@ def test_a_predicted_arrival_moves_on_from_a_corner_only_close_to_it():
     assert tr.update(np.array([6.0, 10.0]), 0.9) and tr.done  # 4 m from the goal: arrived
     with pytest.raises(ValueError, match="subgoal_arrival_radius"):
         RouteTracker(np.zeros((2, 2)), subgoal_arrival_radius=6.0)
+
+
+def _planned_gap(world, path, s, offsets) -> np.ndarray:
+    """Per sample: distance from the expert's planned line (path + offset) to the nearest solid prop's surface."""
+    out = []
+    for si, o in zip(s, offsets, strict=True):
+        h = path.heading_at(si)
+        q = path.at(si) + o * np.array([math.cos(h), -math.sin(h)])
+        out.append(min(p.distance(q[0], q[1]) for p in world.solid_props()))
+    return np.array(out)
+
+
+def test_expert_keeps_its_clearance_round_a_construction_zone(city):
+    """The planned line passes the zone (and its cones) with the asked gap between the 0.3 m disc and the props:
+    at 0.2 m it only just clears, at 0.5 m it swerves further; away from obstacles it stays on the route."""
+    from citywalker.sim.drivers import lateral_profile
+
+    world, planner, _ = city
+    path = planner.scenario("detour", np.random.default_rng(0))
+    gaps = {}
+    for clearance in (0.2, 0.5):
+        s, off = lateral_profile(world, path, 0.3, clearance=clearance)
+        gap = _planned_gap(world, path, s, off) - 0.3
+        assert gap.min() >= clearance - 0.1, f"clearance {clearance}: the line comes within {gap.min():.2f} m"
+        gaps[clearance] = (gap.min(), np.abs(off).max())
+        assert np.mean(np.abs(off) < 1e-9) > 0.5  # most of the route needs no swerve
+    assert gaps[0.5][1] > gaps[0.2][1] + 0.2  # the wider berth is a bigger swerve
+
+
+def test_a_lane_offset_walks_beside_the_route_and_swerves_round_furniture(city):
+    """A walker's personal lane: with a preferred offset of 1.2 m (left) the planned line runs 1.2 m off the route
+    wherever that is free, and leaves it only to keep the clearance from trees, benches and the like on it."""
+    from citywalker.sim.drivers import lateral_profile
+
+    world, planner, _ = city
+    rng = np.random.default_rng(5)
+    for _ in range(3):
+        path = planner.scenario("forward", rng)
+        s, off = lateral_profile(world, path, 0.3, preferred=-1.2, clearance=0.5)
+        gap = _planned_gap(world, path, s, off) - 0.3
+        assert gap.min() >= 0.4
+        on_lane = np.abs(off + 1.2) < 1e-9
+        assert on_lane.mean() > 0.3  # trees stand every 7–14 m along the curb: many swerves
+        assert np.all(off >= -1.2 - 1e-9)  # swerves go back towards the route, never past the lane

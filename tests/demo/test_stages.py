@@ -175,7 +175,13 @@ def test_printed_commands_redo_exactly_what_the_demo_runs(tmp_path: Path):
     for i, test in ((1, False), (2, True)):
         expert = parser.parse_args(record.record_commands(ctx)[i][1:])
         _same_as_cli(
-            record.expert_job(ctx, test), expert, {"camera_height_m": "camera_height", "push_every_s": "push_every"}
+            record.expert_job(ctx, test),
+            expert,
+            {
+                "camera_height_m": "camera_height",
+                "push_every_s": "push_every",
+                "clearance_m": "clearance",
+            },
         )
     cl = parser.parse_args(closed_loop.closed_loop_commands(ctx)[0][1:])
     cfg = closed_loop.closed_loop_config(ctx)

@@ -50,6 +50,9 @@ def register(sub) -> None:
         "--push-every", type=float, default=0.0, help="mean seconds between pushes off the path (default 0: none)"
     )
     e.add_argument("--push-m", type=float, default=1.2, help="largest sideways push in metres (default 1.2)")
+    e.add_argument(
+        "--clearance", type=float, default=0.5, help="metres the expert keeps from static obstacles (default 0.5)"
+    )
     e.set_defaults(func=_expert)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
 
@@ -82,7 +85,18 @@ def _expert(args: argparse.Namespace) -> int:
     from citywalker.sim.recorder import ExpertJob, record_expert
 
     sw = Stopwatch()
-    picked = pick(args, "out", "clips", "seed", "splits", *_VIDEO, "pose_hz", "push_m", camera_height_m="camera_height")
+    picked = pick(
+        args,
+        "out",
+        "clips",
+        "seed",
+        "splits",
+        *_VIDEO,
+        "pose_hz",
+        "push_m",
+        camera_height_m="camera_height",
+        clearance_m="clearance",
+    )
     job = ExpertJob(**picked, scenarios=tuple(args.scenarios), push_every_s=args.push_every)
     try:
         res = record_expert(job)

@@ -30,6 +30,19 @@ their agent frame the path is almost always straight ahead and a policy can igno
 loop drifts off its heading and must turn back towards the target. The rotated samples teach that the future
 follows the target.
 
+Target noise (training draws only, `augment=True`; off by default): Gaussian noise σ = `target_noise_std` (step
+units) is added to the target. Why: a deployed robot's target is the route waypoint minus its own position
+estimate, so a GPS error of a metre or two moves the target by as much, while the past positions (all from the
+same slowly drifting estimate) keep their shape. Expert runs keep to the sidewalk whatever such an error says,
+so the policy learns to take the direction from the target and its place on the walk from the images.
+
+Route targets (training draws only, `augment=True`; expert clips whose meta holds the `route` they were given,
+as [lat, lon] waypoints, and whose poses are east / north metres of the dataset's `geo_reference`, as the
+simulator writes them): with probability `route_target_prob` the target is moved onto the route, to the point
+where the walked position k steps ahead projects onto it. Why: a deployed robot heads for route waypoints, not
+for where it will walk; around a construction zone, a crowd or a push the expert leaves the route line while the
+target stays on it, and only these samples show that the waypoints should follow the free walk, not the target.
+
 History from GPS (`history_source="gps"`, expert clips with `gps/<clip>.csv`): the past positions come from
 the fixes (linear between the two fixes around a grid time, never across a gap of more than two periods),
 while the target and the waypoints come from the poses. The fixes (local metres through the dataset's
@@ -83,6 +96,8 @@ class SampleConfig:
         heading_aug_prob: share of training draws whose target and future waypoints are rotated about the current
             position (see the module docstring); 0 = off. Evaluation sets are never augmented.
         heading_aug_deg: largest rotation of the heading augmentation, degrees.
+        target_noise_std: σ of the Gaussian noise on the target, step units (training draws only); 0 = off.
+        route_target_prob: share of training draws whose target is moved onto the clip's route; 0 = off.
         history_source: past positions from the poses or from the clip's GPS fixes.
         gps_heading: heading of a GPS history: the poses' heading at t or the direction of the last two fixes.
         min_step_length: segments whose mean step is not above this (standing still) give no samples.
@@ -100,6 +115,8 @@ class SampleConfig:
     noise_std: float = 0.1
     heading_aug_prob: float = 0.0
     heading_aug_deg: float = 25.0
+    target_noise_std: float = 0.0
+    route_target_prob: float = 0.0
     history_source: Literal["poses", "gps"] = "poses"
     gps_heading: Literal["poses", "fixes"] = "poses"
     min_step_length: float = 1e-6
@@ -121,8 +138,12 @@ class SampleConfig:
                 f"need 1 ≤ arrived_steps[0] ≤ arrived_steps[1] < target_steps[0] ≤ target_steps[1], "
                 f"got arrived_steps={self.arrived_steps}, target_steps={self.target_steps}"
             )
-        if self.noise_std < 0:
-            raise ValueError(f"noise_std must be ≥ 0, got {self.noise_std}")
+        if self.noise_std < 0 or self.target_noise_std < 0:
+            raise ValueError(
+                f"noise_std and target_noise_std must be ≥ 0, got {self.noise_std}, {self.target_noise_std}"
+            )
+        if not 0 <= self.route_target_prob <= 1:
+            raise ValueError(f"route_target_prob must be in [0, 1], got {self.route_target_prob}")
         if not 0 <= self.heading_aug_prob <= 1 or not 0 <= self.heading_aug_deg <= 180:
             raise ValueError(
                 f"need heading_aug_prob in [0, 1] and heading_aug_deg in [0, 180], got {self.heading_aug_prob}, "
@@ -146,7 +167,8 @@ class Track:
     rows: pose-row indices (= feature rows); t: source seconds; xy (M, 2) and heading: ground-plane positions
     (segment units) and camera headings (radians from the ground +y towards +x); history_xy / history_heading:
     what the past positions are built from (= xy / heading, or GPS, NaN where no fix); step_length: the
-    segment's mean step (metres or VO units); flags (M, 6) bool in SCENARIOS order, or None.
+    segment's mean step (metres or VO units); flags (M, 6) bool in SCENARIOS order, or None; route_xy (M, 2):
+    where each position projects onto the clip's route (ground frame), or None.
     """
 
     clip_id: str
@@ -159,6 +181,7 @@ class Track:
     history_heading: np.ndarray
     step_length: float
     flags: np.ndarray | None = None
+    route_xy: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.rows)
@@ -241,6 +264,7 @@ def clip_tracks(dataset: Dataset, clip_id: str, config: SampleConfig) -> list[Tr
     meta = dataset.meta(clip_id)
     flags_all = _meta_flags(meta, len(traj), dataset.path("meta", clip_id))
     gps = _clip_gps(dataset, clip_id) if config.history_source == "gps" else None
+    route = _clip_route(dataset, clip_id, meta) if config.route_target_prob > 0 else None
     tracks: list[Track] = []
     for si, seg in enumerate(segments):
         if seg.stop - seg.start < 2:
@@ -259,6 +283,9 @@ def clip_tracks(dataset: Dataset, clip_id: str, config: SampleConfig) -> list[Tr
         hist_xy_seg, hist_head_seg = ground.xy, ground.heading
         if gps is not None:
             hist_xy_seg, hist_head_seg = _gps_history(gps, times, ground.xy, ground.heading, rate, config)
+        route_xy_seg = None
+        if route is not None:
+            route_xy_seg = _route_projection(route, poses[:, :2, 3], ground.xy, dataset.path("meta", clip_id))
         for r in runs:
             tracks.append(
                 Track(
@@ -272,6 +299,7 @@ def clip_tracks(dataset: Dataset, clip_id: str, config: SampleConfig) -> list[Tr
                     history_heading=hist_head_seg[r],
                     step_length=step_length,
                     flags=None if flags_all is None else flags_all[r + seg.start],
+                    route_xy=None if route_xy_seg is None else route_xy_seg[r],
                 )
             )
     if config.gps_heading == "fixes" and config.history_source == "gps":
@@ -288,6 +316,45 @@ def _clip_gps(dataset: Dataset, clip_id: str) -> tuple[np.ndarray, np.ndarray]:
     rows = read_gps(path)
     ref = GeoReference(*dataset.info.geo_reference)
     return rows[:, 0], ref.to_local(rows[:, 1], rows[:, 2])
+
+
+def _clip_route(dataset: Dataset, clip_id: str, meta: dict[str, Any]) -> np.ndarray:
+    """The clip's route (R, 2) in east / north metres of the dataset's geo_reference."""
+    path = dataset.path("meta", clip_id)
+    route = np.asarray(meta.get("route", []), dtype=np.float64)
+    if route.ndim != 2 or route.shape[1] != 2 or len(route) < 2:
+        raise DatasetError(f"{path}: route_target_prob > 0 needs a `route` of ≥ 2 [lat, lon] waypoints")
+    if dataset.info.geo_reference is None:
+        raise DatasetError(f"{dataset.root / 'dataset.json'}: route_target_prob > 0 needs geo_reference [lat, lon]")
+    return GeoReference(*dataset.info.geo_reference).to_local(route[:, 0], route[:, 1])
+
+
+def _route_projection(route: np.ndarray, world_xy: np.ndarray, ground_xy: np.ndarray, path: Path) -> np.ndarray:
+    """Where each of a segment's positions projects onto the route, in the segment's ground frame (N, 2).
+
+    The route is in the poses' east / north frame; the 2-D rotation from the poses' (x, y) to the ground frame
+    brings it over. Positions are projected in order, each within 15 m ahead of the last projection, so a route
+    that passes near itself (a turn, a crossing and back) is not jumped along."""
+    r, c = _fit_rotation(world_xy, ground_xy)
+    if np.abs(world_xy @ r.T + c - ground_xy).max() > 0.05:
+        raise DatasetError(f"{path}: the poses are not level east / north metres, so the route cannot be placed")
+    a, b = route[:-1] @ r.T + c, route[1:] @ r.T + c
+    seg = b - a
+    seg_len = np.maximum(np.linalg.norm(seg, axis=1), 1e-9)
+    s0 = np.concatenate([[0.0], np.cumsum(seg_len)[:-1]])
+    out, s_last = np.empty_like(ground_xy), None
+    for i, p in enumerate(ground_xy):
+        u = np.clip(((p - a) * seg).sum(axis=1) / seg_len**2, 0.0, 1.0)
+        foot = a + u[:, None] * seg
+        d = np.linalg.norm(p - foot, axis=1)
+        s = s0 + u * seg_len
+        if s_last is not None:
+            d = np.where((s >= s_last - 1.0) & (s <= s_last + 15.0), d, np.inf)
+        k = int(np.argmin(d)) if np.isfinite(d).any() else int(np.argmin(np.abs(s - s_last)))
+        out[i], s_last = foot[k], float(s[k])
+    if float(np.median(np.linalg.norm(out - ground_xy, axis=1))) > 5.0:
+        raise DatasetError(f"{path}: the route lies more than 5 m from the walked path (median); wrong geo_reference?")
+    return out
 
 
 def _gps_history(
@@ -379,7 +446,9 @@ def draw_sample(
     tr: Track, j: int, rng: np.random.Generator, config: SampleConfig, noise: bool = True, augment: bool = False
 ) -> Sample:
     """The sample at step j of a track. Random draws, in order: arrived?, target offset, 4×2 noise values, then
-    (only with `augment` and `heading_aug_prob` > 0) augmented?, δ."""
+    (only with `augment` and a route) on the route?, then (only with `augment` and `heading_aug_prob` > 0)
+    augmented?, δ, then (only with `augment` and
+    `target_noise_std` > 0) the 2 target noise values."""
     arrived = bool(rng.random() < config.arrived_prob)
     lo, hi = config.arrived_steps if arrived else config.target_steps
     hi = min(hi, len(tr) - 1 - j)
@@ -390,10 +459,14 @@ def draw_sample(
         past[:-1] += rng.normal(0.0, config.noise_std, size=(CONTEXT - 1, 2))
     target = to_agent_frame(tr.xy[j + k], tr.xy[j], tr.heading[j]) / s
     future = to_agent_frame(tr.xy[j + 1 : j + 1 + HORIZON], tr.xy[j], tr.heading[j]) / s
+    if augment and tr.route_xy is not None and rng.random() < config.route_target_prob:
+        target = to_agent_frame(tr.route_xy[j + k], tr.xy[j], tr.heading[j]) / s
     if augment and config.heading_aug_prob > 0 and rng.random() < config.heading_aug_prob:
         d = math.radians(rng.uniform(-config.heading_aug_deg, config.heading_aug_deg))
         rot = np.array([[math.cos(d), math.sin(d)], [-math.sin(d), math.cos(d)]])  # turns by d towards +x
         target, future = target @ rot.T, future @ rot.T
+    if augment and config.target_noise_std > 0:
+        target = target + rng.normal(0.0, config.target_noise_std, size=2)
     return Sample(
         clip_id=tr.clip_id,
         t=float(tr.t[j]),

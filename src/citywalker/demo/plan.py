@@ -82,6 +82,8 @@ class ExpertPlan:
         push_every_s / push_m: pushes off the path in the fine-tuning runs (mean seconds between them, largest
             sideways push; `ExpertJob`, DART-style noise injection): the expert never leaves its path, so without
             them the data has no example of getting back onto it. Never in the test runs.
+        clearance_m: the expert's gap to static obstacles (`ExpertJob`). With 0.2 m it passed construction zones
+            so closely that the policy, which learnt a little less than its swerve, hit every zone.
     """
 
     train_clips: int = 60
@@ -111,6 +113,7 @@ class ExpertPlan:
     )
     push_every_s: float = 10.0
     push_m: float = 1.2
+    clearance_m: float = 0.5
 
 
 @dataclass
@@ -126,6 +129,9 @@ class TrainPlan:
         heading_aug_prob / heading_aug_deg: the samples' heading augmentation (target and future rotated
             together, `SampleConfig`): without it the policy learned to ignore its target and drove straight past
             every corner in closed loop.
+        route_target_prob: share of fine-tuning draws whose target lies on the run's route, not on its walked
+            path (`SampleConfig`): the closed-loop robot heads for route waypoints, and only such samples show a
+            swerve round a construction zone while the target stays on the route line.
         encoder: the frozen image encoder. `efficientnet-lite0-grid3` (left / centre / right thirds of the
             feature map): a ridge regression from two frames' features to the expert's sideways move 5 s ahead
             reached R² 0.56 in unseen cities with it, −0.3 with the globally pooled `efficientnet-lite0`.
@@ -143,6 +149,7 @@ class TrainPlan:
     stride: int = 1
     heading_aug_prob: float = 0.5
     heading_aug_deg: float = 25.0
+    route_target_prob: float = 1.0
     encoder: str = "efficientnet-lite0-grid3"
 
 

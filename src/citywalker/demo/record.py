@@ -62,6 +62,7 @@ def expert_job(ctx: Context, test: bool = False):
         scenarios=SCENARIOS if test else tuple(e.train_scenarios),
         push_every_s=0.0 if test else e.push_every_s,
         push_m=e.push_m,
+        clearance_m=e.clearance_m,
         width=e.width,
         height=e.height,
         fps=e.fps,
@@ -76,13 +77,17 @@ def eval_sample_config(ctx: Context):
     return SampleConfig(stride=ctx.plan.train.stride)
 
 
-def train_sample_config(ctx: Context):
-    """Training draws: the evaluation settings plus the heading augmentation (never applied to stored sets)."""
+def train_sample_config(ctx: Context, expert: bool = False):
+    """Training draws: the evaluation settings plus the heading augmentation and, on the expert runs (which carry
+    their routes), the route targets (neither ever applied to stored sets)."""
     import dataclasses
 
     t = ctx.plan.train
     return dataclasses.replace(
-        eval_sample_config(ctx), heading_aug_prob=t.heading_aug_prob, heading_aug_deg=t.heading_aug_deg
+        eval_sample_config(ctx),
+        heading_aug_prob=t.heading_aug_prob,
+        heading_aug_deg=t.heading_aug_deg,
+        route_target_prob=t.route_target_prob if expert else 0.0,
     )
 
 
@@ -167,6 +172,7 @@ def record_commands(ctx: Context) -> list[list[str]]:
                 scenarios=job.scenarios,
                 push_every=job.push_every_s or None,
                 push_m=job.push_m,
+                clearance=job.clearance_m,
             )
         )
     test_root = ctx.layout.expert_test

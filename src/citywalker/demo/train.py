@@ -66,7 +66,10 @@ def finetune_file(ctx: Context) -> dict[str, Any]:
 
     t = ctx.plan.train
     data = DataConfig(
-        datasets=[str(ctx.layout.expert)], features=t.encoder, batch_size=t.batch_size, samples=train_sample_config(ctx)
+        datasets=[str(ctx.layout.expert)],
+        features=t.encoder,
+        batch_size=t.batch_size,
+        samples=train_sample_config(ctx, expert=True),
     )
     return {
         "output_dir": str(ctx.layout.run(FINE_TUNED)),

@@ -1,12 +1,13 @@
 """Agents that move on their own: a path follower (the recording walker and the expert robot) and a car.
 
 `PathFollower` walks a `Path` as a controlled ORCA agent of the crowd, so it weaves around pedestrians by itself;
-static obstacles on its path (construction zones, benches, trees) are avoided by a lateral-offset profile planned
-once along the path (offsets change at most `SLOPE` metres per metre, so it swerves early and smoothly). It waits
-at the curb while the crossing ahead is red or will turn red before it could cross. With `push_every_s` > 0 it is
-pushed off its path now and then (DART-style noise injection for expert data, off by default): the carrot drifts
-sideways at `PUSH_RATE` to a random offset of up to `push_m`, then is released, and the follower steers back to
-its path by itself — recorded futures that lead from off-path places back onto the path, seen by the camera.
+static obstacles on its path (construction zones, benches, trees) are avoided, with a `clearance` gap, by a
+lateral-offset profile planned once along the path (offsets change at most `SLOPE` metres per metre, so it
+swerves early and smoothly). It waits at the curb while the crossing ahead is red or will turn red before it
+could cross. With `push_every_s` > 0 it is pushed off its path now and then (DART-style noise injection for
+expert data, off by default): the carrot drifts sideways at `PUSH_RATE` to a random offset of up to `push_m`,
+then is released, and the follower steers back to its path by itself — recorded futures that lead from
+off-path places back onto the path, seen by the camera.
 
 `HeadRig` turns a walker's ground motion into a web-video camera: eye height, vertical head bob at the step
 frequency, lateral sway and roll at the stride frequency, and slow look-around yaw and pitch. `CarDriver` follows
@@ -35,12 +36,14 @@ def _wrap(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
 
 
-def lateral_profile(world: World, path: Path, radius: float, preferred: float = 0.0, step: float = 0.25) -> tuple:
-    """Offsets (metres, + = right of the direction of travel) along `path` that keep a disc of `radius` clear
-    of static obstacles and on the walkable area. Returns (s samples, offsets)."""
+def lateral_profile(
+    world: World, path: Path, radius: float, preferred: float = 0.0, clearance: float = 0.2, step: float = 0.25
+) -> tuple:
+    """Offsets (metres, + = right of the direction of travel) along `path` that keep a disc of `radius` at least
+    `clearance` from static obstacles and on the walkable area. Returns (s samples, offsets)."""
     s = np.arange(0.0, path.length + step, step)
     need = np.zeros_like(s)
-    margin = radius + 0.2
+    margin = radius + clearance
     for i, si in enumerate(s):
         p = path.at(si)
         h = path.heading_at(si)
@@ -79,6 +82,7 @@ class PathFollower:
         speed: float,
         radius: float,
         preferred_offset: float = 0.0,
+        clearance: float = 0.2,
         push_every_s: float = 0.0,
         push_m: float = 1.2,
         rng: np.random.Generator | None = None,
@@ -90,7 +94,7 @@ class PathFollower:
         self.path = path
         self.speed = speed
         self.radius = radius
-        self.prof_s, self.prof_o = lateral_profile(world, path, radius, preferred_offset)
+        self.prof_s, self.prof_o = lateral_profile(world, path, radius, preferred_offset, clearance)
         p0 = path.at(0.0)
         self.agent = crowd.add_controlled(p0[0], p0[1], radius, speed * 1.3)
         self.s = 0.0

@@ -339,13 +339,16 @@ class ExpertJob(VideoJob):
     """mean seconds between pushes off the path (`PathFollower`, DART-style noise injection); 0 = off"""
     push_m: float = 1.2
     """largest sideways push, metres"""
+    clearance_m: float = 0.5
+    """metres the expert keeps from static obstacles (a construction zone); a policy learns a little less than
+    the expert's swerve, so a swerve that only just clears teaches one that does not (0.2 m: 0 of 3 zones passed)"""
 
     def validate(self) -> None:
         bad = [s for s in self.scenarios if s not in SCENARIOS]
         if bad or not self.scenarios:
             raise ValueError(f"unknown scenario(s) {bad}; choose from {', '.join(SCENARIOS)}")
-        if self.push_every_s < 0 or self.push_m < 0:
-            raise ValueError("push_every_s and push_m must be ≥ 0")
+        if min(self.push_every_s, self.push_m, self.clearance_m) < 0:
+            raise ValueError("push_every_s, push_m and clearance_m must be ≥ 0")
         ratio = self.fps / self.pose_hz
         if abs(ratio - round(ratio)) > 1e-9 or ratio < 1:
             raise ValueError(f"fps ({self.fps}) must be a whole multiple of the pose rate ({self.pose_hz} Hz)")
@@ -401,7 +404,15 @@ def _record_expert_clip(
     crowd.spawn(rng, n_peds)
     crowd.spawn_along(rng, path, 25 if scenario == "crowd" else 4)
     follower = PathFollower(
-        world, crowd, path, job.speed_mps, 0.3, push_every_s=job.push_every_s, push_m=job.push_m, rng=rng
+        world,
+        crowd,
+        path,
+        job.speed_mps,
+        0.3,
+        clearance=job.clearance_m,
+        push_every_s=job.push_every_s,
+        push_m=job.push_m,
+        rng=rng,
     )
     gps = GpsModel(scene.cfg.gps, world.geo, rng)
     k = intrinsics_of(scene.cfg.camera)
