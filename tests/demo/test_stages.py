@@ -217,3 +217,27 @@ def test_heading_augmentation_rotates_target_and_future_together_and_only_in_tra
     a = draw_sample(tr, 10, np.random.default_rng(5), off, augment=True)
     b = draw_sample(tr, 10, np.random.default_rng(5), off)
     np.testing.assert_array_equal(a.coords, b.coords)
+
+
+def test_closed_loop_findings_per_gps_level_and_pooled():
+    """Rates pooled over GPS levels by episode count: a tie at one level and a win at the other is a win."""
+    from citywalker.demo.report import _closed_loop_finding
+
+    def row(planner, g, group, n, ok):
+        return {"planner": planner, "gps_noise": g, "group": group, "episodes": n, "success_rate": ok / n}
+
+    summary = [
+        *(row("policy", 0.0, s, 3, 3) for s in ("crossing", "crowd")),
+        *(row("straight", 0.0, s, 3, 3) for s in ("crossing", "crowd")),
+        row("policy", 0.0, "detour", 3, 2),
+        row("straight", 0.0, "detour", 3, 0),
+        *(row("policy", 2.5, s, 3, 1) for s in ("crossing", "crowd", "detour")),
+        *(row("straight", 2.5, s, 3, 0) for s in ("crossing", "crowd")),
+        row("straight", 2.5, "detour", 3, 1),
+    ]
+    assert "does NOT beat" in _closed_loop_finding(summary, "GPS σ = 0 m", [0.0])  # ties on crossings and crowds
+    assert "does NOT beat" in _closed_loop_finding(summary, "GPS σ = 2.5 m", [2.5])  # ties on detours
+    pooled = _closed_loop_finding(summary, "all GPS levels together", [0.0, 2.5])
+    assert "crossing 67 % vs 50 %; detour 50 % vs 17 %; crowd 67 % vs 50 %" in pooled
+    assert "the policy beats straight-to-target on all of" in pooled
+    assert _closed_loop_finding(summary, "none", [5.0]) is None

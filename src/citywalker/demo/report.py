@@ -125,29 +125,44 @@ def findings(ctx: Context) -> list[str]:
         )
     )
     cl = json.loads((ctx.layout.closed_loop / "closed_loop.json").read_text())["summary"]
-    rate = {(r["planner"], r["gps_noise"], r["group"]): r["success_rate"] for r in cl}
     levels = sorted({r["gps_noise"] for r in cl})
-    for g in levels:
-        parts, wins = [], []
-        for s in (*KEY_SCENARIOS, "all"):
-            p, b = rate.get(("policy", g, s)), rate.get(("straight", g, s))
-            if p is None or b is None:
-                continue
-            parts.append(f"{s} {100 * p:.0f} % vs {100 * b:.0f} %")
-            if s != "all":
-                wins.append(p > b)
-        if not parts:
-            continue
-        claim = (
-            "the policy beats straight-to-target on all of crossings, detours and crowds"
-            if wins and all(wins)
-            else "the policy does NOT beat straight-to-target on every one of crossings, detours and crowds"
-            if wins
-            else "crossings, detours and crowds were not run"
-        )
-        head = f"- Closed loop, GPS σ = {g:g} m (success, policy vs straight-to-target)"
-        out.append(f"{head}: {'; '.join(parts)} — {claim}.")
+    groups = [(f"GPS σ = {g:g} m", [g]) for g in levels]
+    if len(levels) > 1:
+        groups.append(("all GPS levels together", levels))
+    for label, gs in groups:
+        line = _closed_loop_finding(cl, label, gs)
+        if line:
+            out.append(line)
     return out
+
+
+def _closed_loop_finding(summary: list[dict[str, Any]], label: str, levels: list[float]) -> str | None:
+    """One finding line: success of the policy vs straight-to-target per key scenario over the episodes of
+    `levels` (rates pooled by episode count), and whether the policy beats the floor on all of them."""
+
+    def rate(planner: str, group: str) -> float | None:
+        rows = [r for r in summary if r["planner"] == planner and r["group"] == group and r["gps_noise"] in levels]
+        n = sum(r["episodes"] for r in rows)
+        return sum(r["success_rate"] * r["episodes"] for r in rows) / n if n else None
+
+    parts, wins = [], []
+    for s in (*KEY_SCENARIOS, "all"):
+        p, b = rate("policy", s), rate("straight", s)
+        if p is None or b is None:
+            continue
+        parts.append(f"{s} {100 * p:.0f} % vs {100 * b:.0f} %")
+        if s != "all":
+            wins.append(p > b)
+    if not parts:
+        return None
+    claim = (
+        "the policy beats straight-to-target on all of crossings, detours and crowds"
+        if wins and all(wins)
+        else "the policy does NOT beat straight-to-target on every one of crossings, detours and crowds"
+        if wins
+        else "crossings, detours and crowds were not run"
+    )
+    return f"- Closed loop, {label} (success, policy vs straight-to-target): {'; '.join(parts)} — {claim}."
 
 
 def write_report(ctx: Context) -> dict[str, Any]:
