@@ -447,8 +447,7 @@ def draw_sample(
 ) -> Sample:
     """The sample at step j of a track. Random draws, in order: arrived?, target offset, 4×2 noise values, then
     (only with `augment` and a route) on the route?, then (only with `augment` and `heading_aug_prob` > 0)
-    augmented?, δ, then (only with `augment` and
-    `target_noise_std` > 0) the 2 target noise values."""
+    augmented?, δ, then (only with `augment` and `target_noise_std` > 0) the 2 target noise values."""
     arrived = bool(rng.random() < config.arrived_prob)
     lo, hi = config.arrived_steps if arrived else config.target_steps
     hi = min(hi, len(tr) - 1 - j)
