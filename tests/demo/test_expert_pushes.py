@@ -27,15 +27,17 @@ def city():
 
 def _walk(city, push_every_s: float, seed: int = 3):
     """A forward route walked by the expert in an empty city: per 0.1 s step the lateral deviation (m) from the
-    expert's own planned line (path + its obstacle offsets) and whether a push was under way."""
+    expert's own planned line (path + its obstacle offsets) and whether a push was under way (checked against
+    the follower's own log of push spans)."""
     world, planner, crowd = city
     rng = np.random.default_rng(seed)
     path = planner.scenario("forward", rng)
     crowd.reset()
     f = PathFollower(world, crowd, path, 1.1, 0.3, push_every_s=push_every_s, rng=rng)
-    dev, pushing = [], []
+    dev, pushing, times = [], [], []
     t = 0.0
     while not f.done and t < 200.0:
+        times.append(t)
         f.plan(t)
         crowd.step(t, DT, rng)
         f.update(DT)
@@ -44,6 +46,11 @@ def _walk(city, push_every_s: float, seed: int = 3):
         right = np.array([math.cos(h), -math.sin(h)])
         dev.append(float((f.pos - f.target_at(f.s)) @ right))
         pushing.append(f.push_goal != 0.0)
+    times_ = np.array(times)
+    logged = np.zeros(len(times_), dtype=bool)
+    for start, release in f.push_spans:
+        logged |= (times_ >= start - 1e-9) & (times_ < release - 1e-9)
+    np.testing.assert_array_equal(logged, pushing)
     return f, np.array(dev), np.array(pushing)
 
 

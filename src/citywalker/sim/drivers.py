@@ -106,8 +106,12 @@ class PathFollower:
         self.push_every_s, self.push_m, self.rng = push_every_s, push_m, rng
         self.push = 0.0  # metres the carrot is pushed to the right of the path now (negative: left)
         self.push_goal = 0.0  # where the current push is heading (0: no push)
-        self.pushes = 0
+        self.push_spans: list[list[float]] = []  # [start, release] seconds of each push's drift
         self._t_last: float | None = None
+
+    @property
+    def pushes(self) -> int:
+        return len(self.push_spans)
 
     def offset_at(self, s: float) -> float:
         return float(np.interp(s, self.prof_s, self.prof_o))
@@ -136,7 +140,7 @@ class PathFollower:
         s_c = min(self.s + 1.2, self.path.length)
         carrot = self.target_at(s_c)
         if self.push_every_s > 0:
-            carrot = carrot + self._push(dt, s_c) * self._right(s_c)
+            carrot = carrot + self._push(t, dt, s_c) * self._right(s_c)
         d = carrot - self.pos
         n = float(np.hypot(*d))
         remaining = self.path.length - self.s
@@ -148,19 +152,21 @@ class PathFollower:
         h = self.path.heading_at(s)
         return np.array([math.cos(h), -math.sin(h)])
 
-    def _push(self, dt: float, s_c: float) -> float:
-        """Advance the push by dt seconds; returns the carrot's sideways push (metres, + = right).
+    def _push(self, t: float, dt: float, s_c: float) -> float:
+        """Advance the push by dt seconds to time t; returns the carrot's sideways push (metres, + = right).
 
         A push starts at random (rate 1 / `push_every_s`, never within `PUSH_QUIET_M` of the end), grows at
         `PUSH_RATE` towards ±U(0.5, 1) · `push_m`, and is released (back to 0 at once) when reached, or early
-        when the pushed carrot would leave the walkable area or touch a static obstacle."""
+        when the pushed carrot would leave the walkable area or touch a static obstacle. `push_spans` logs each
+        drift from its start to its release."""
         assert self.rng is not None
         if self.push_goal == 0.0:
             if self.path.length - self.s > PUSH_QUIET_M and self.rng.random() < dt / self.push_every_s:
                 side = 1.0 if self.rng.random() < 0.5 else -1.0
                 self.push_goal = side * float(self.rng.uniform(0.5, 1.0)) * self.push_m
-                self.pushes += 1
+                self.push_spans.append([t, t])
             return 0.0
+        self.push_spans[-1][1] = t
         step = PUSH_RATE * dt
         new = self.push + float(np.clip(self.push_goal - self.push, -step, step))
         q = self.target_at(s_c) + new * self._right(s_c)

@@ -478,6 +478,7 @@ def _record_expert_clip(
         "route_length": path.length,
         "camera_height_m": job.camera_height_m,
         "pushes": follower.pushes,
+        "push_spans": [[round(a, 3), round(b, 3)] for a, b in follower.push_spans],
         "segments": [{"start": 0, "stop": len(pose_t), "end_reason": "end"}],
     }
     writer.write_clip(
