@@ -1,4 +1,5 @@
-"""efficientnet-lite0 with `pool="grid3"`: the left / centre / right thirds of the last feature map, each averaged."""
+"""efficientnet-lite0's pooled variants: `grid3` (the left / centre / right thirds of the last feature map, each
+averaged) and `mid` (block 10's output averaged over 3 × 6 cells)."""
 
 from __future__ import annotations
 
@@ -37,3 +38,37 @@ def test_grid3_has_its_own_cache_key_and_the_average_keeps_its_old_one(encoders)
     assert grid.key.startswith("efficientnet-lite0-grid3-") and grid.key != avg.key
     with pytest.raises(ValueError, match="pool"):
         type(avg)(pool="max")
+
+
+def test_mid_cells_are_averages_of_block_10s_output_seen_by_a_hook(encoders):
+    """The block-10 map is caught by a forward hook during the network's own full forward pass, then averaged
+    by hand over adaptive pooling's cells: 14 rows into 3 (0–5, 4–10, 9–14), 14 columns into 6."""
+    mid = build_encoder("efficientnet-lite0-mid")
+    x = torch.rand(2, 3, 240, 320, generator=torch.Generator().manual_seed(1))
+    seen = {}
+    hook = mid.net._blocks[10].register_forward_hook(lambda m, i, o: seen.setdefault("map", o))
+    with torch.no_grad():
+        mid.net.extract_features(mid.preprocess(x))
+        got = mid(x)
+    hook.remove()
+    fmap = seen["map"]
+    assert fmap.shape[1:] == (112, 14, 14)
+    rows = [(0, 5), (4, 10), (9, 14)]
+    cols = [(i * 14 // 6, -(-(i + 1) * 14 // 6)) for i in range(6)]
+    cells = [fmap[:, :, r0:r1, c0:c1].mean(dim=(2, 3)) for r0, r1 in rows for c0, c1 in cols]
+    want = torch.stack(cells, dim=2).flatten(1)  # per channel: the 18 cells row by row
+    assert got.shape == (2, 2016) and mid.dim == 2016
+    torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-5)
+    assert mid.key.startswith("efficientnet-lite0-mid-")
+
+
+def test_mid_grid3_is_mid_then_grid3(encoders):
+    """Both taps from one pass: the same numbers as the two variants run apart, block 10's cells first."""
+    _, grid = encoders
+    mid, both = build_encoder("efficientnet-lite0-mid"), build_encoder("efficientnet-lite0-mid-grid3")
+    x = torch.rand(2, 3, 240, 320, generator=torch.Generator().manual_seed(2))
+    with torch.no_grad():
+        want = torch.cat([mid(x), grid(x)], dim=1)
+        got = both(x)
+    assert both.dim == 2016 + 3840 == got.shape[1]
+    torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-5)

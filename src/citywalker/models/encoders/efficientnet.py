@@ -4,8 +4,11 @@ The architecture comes from `efficientnet-lite-pytorch`; the weights file is rea
 (no download). Features are the 1280-d global average pool of the last convolution (before the classifier), or
 with `pool="grid3"` its average over each third of the width (left, centre, right; 1280 × 3 = 3840-d, per
 channel its left, centre and right average), which keeps where in the view something is: a global average cannot
-tell an obstacle on the left from one on the right. Registered as `efficientnet-lite0` and
-`efficientnet-lite0-grid3`.
+tell an obstacle on the left from one on the right. With `pool="mid"` the output of block 10 (the last of stage
+5: 112 channels at stride 16, 14 × 14 for the 224 input) averaged over a grid of 3 rows × 6 columns (2016-d):
+mid-level features keep the geometry of edges (curb, walls, the walk's borders) that the last layer has pooled
+into object categories, so they tell better where on the walk the camera stands. `pool="mid-grid3"` is both,
+concatenated (5856-d). Registered as `efficientnet-lite0` and `efficientnet-lite0-<pool>`.
 The weights are a conversion of the TensorFlow Lite checkpoints, whose input normalisation is
 (x·255 − 127) / 128 (their stem batch-norm statistics match it; ImageNet mean/std does not).
 """
@@ -22,7 +25,15 @@ from citywalker.models.encoders.base import FrameEncoder, register_encoder
 
 LITE_MEAN = (127.0 / 255.0,) * 3
 LITE_STD = (128.0 / 255.0,) * 3
-POOLS = {"avg": 1, "grid3": 3}  # pooling → cells across the width
+HEAD = 16  # tap index of the last convolution (after the 16 blocks)
+# pooling → its taps, concatenated in order: (block index whose output is pooled, HEAD = the last convolution;
+# grid of cells, rows × columns)
+POOLS: dict[str, tuple[tuple[int, tuple[int, int]], ...]] = {
+    "avg": ((HEAD, (1, 1)),),
+    "grid3": ((HEAD, (1, 3)),),
+    "mid": ((10, (3, 6)),),
+    "mid-grid3": ((10, (3, 6)), (HEAD, (1, 3))),
+}
 
 
 def _weights_file() -> Path:
@@ -38,7 +49,8 @@ def _weights_file() -> Path:
 
 @register_encoder("efficientnet-lite0")
 class EfficientNetLite0(FrameEncoder):
-    """(B, 3, H, W) RGB in [0, 1] → (B, 1280) pooled features ((B, 3840) with `pool="grid3"`).
+    """(B, 3, H, W) RGB in [0, 1] → (B, 1280) pooled features ((B, 3840) with `pool="grid3"`, (B, 2016) with
+    `pool="mid"`).
 
     Preprocessing: optional centre `crop` (height, width) in source pixels, then `resize` to
     (height, width; default 224×224, the network's training size: the whole field of view, squeezed), then the
@@ -54,9 +66,7 @@ class EfficientNetLite0(FrameEncoder):
         super().__init__()
         if pool not in POOLS:
             raise ValueError(f"efficientnet-lite0: pool must be one of {', '.join(POOLS)}, got {pool!r}")
-        self.pool = pool
-        if pool != "avg":
-            self.name, self.dim = f"efficientnet-lite0-{pool}", 1280 * POOLS[pool]
+        self.pool, self.taps = pool, POOLS[pool]
         try:
             from efficientnet_lite_pytorch import EfficientNet
         except ModuleNotFoundError:
@@ -70,15 +80,34 @@ class EfficientNetLite0(FrameEncoder):
         self.net = EfficientNet.from_name("efficientnet-lite0", image_size=None)
         state = torch.load(self.weights, map_location="cpu", weights_only=True)
         self.net.load_state_dict(state, strict=True)
+        if pool != "avg":
+            self.name, self.dim = (
+                f"efficientnet-lite0-{pool}",
+                sum(self._channels(i) * r * c for i, (r, c) in self.taps),
+            )
+
+    def _channels(self, tap: int) -> int:
+        return 1280 if tap == HEAD else self.net._blocks[tap]._block_args.output_filters
 
     def preprocess(self, frames: torch.Tensor) -> torch.Tensor:
         return pp.normalize(pp.resize(pp.center_crop(frames, self.crop), self.resize), LITE_MEAN, LITE_STD)
 
     def encode(self, x: torch.Tensor) -> torch.Tensor:
-        f = self.net.extract_features(x)
+        """The stem and the blocks up to the last tap (`extract_features` when that is the head), each tap's
+        output pooled over its grid, concatenated."""
+        net, last = self.net, max(i for i, _ in self.taps)
+        if last == HEAD and len(self.taps) == 1:
+            maps = {HEAD: net.extract_features(x)}
+        else:
+            maps, f = {}, net._swish(net._bn0(net._conv_stem(x)))
+            for i, block in enumerate(net._blocks[: last + 1]):
+                f = maps[i] = block(f, drop_connect_rate=0.0)
+            if last == HEAD:
+                maps[HEAD] = net._swish(net._bn1(net._conv_head(f)))
         if self.pool == "avg":
-            return f.mean(dim=(2, 3))
-        return torch.nn.functional.adaptive_avg_pool2d(f, (1, POOLS[self.pool])).flatten(1)  # (B, 1280 · cells)
+            return maps[HEAD].mean(dim=(2, 3))
+        pooled = [torch.nn.functional.adaptive_avg_pool2d(maps[i], grid).flatten(1) for i, grid in self.taps]
+        return torch.cat(pooled, dim=1)  # (B, Σ channels · cells)
 
     def describe(self) -> dict[str, Any]:
         return {
@@ -95,3 +124,13 @@ class EfficientNetLite0(FrameEncoder):
 @register_encoder("efficientnet-lite0-grid3")
 def _grid3(**kwargs: Any) -> EfficientNetLite0:
     return EfficientNetLite0(pool="grid3", **kwargs)
+
+
+@register_encoder("efficientnet-lite0-mid")
+def _mid(**kwargs: Any) -> EfficientNetLite0:
+    return EfficientNetLite0(pool="mid", **kwargs)
+
+
+@register_encoder("efficientnet-lite0-mid-grid3")
+def _mid_grid3(**kwargs: Any) -> EfficientNetLite0:
+    return EfficientNetLite0(pool="mid-grid3", **kwargs)
