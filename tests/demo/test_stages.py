@@ -189,6 +189,23 @@ def test_printed_commands_redo_exactly_what_the_demo_runs(tmp_path: Path):
     _same_as_cli(cfg, cl)
 
 
+def test_only_fine_tuning_gets_route_targets_target_noise_and_its_own_rotation(tmp_path: Path):
+    """The web videos have no routes and no GPS error to learn round: pre-training keeps the plain draws."""
+    from citywalker.demo.train import finetune_file, pretrain_config
+
+    ctx = Context(make_plan("small"), Layout(tmp_path / "demo-output"))
+    t = ctx.plan.train
+    pre = pretrain_config(ctx).data.samples
+    fine = finetune_file(ctx)["data"]["samples"]
+    assert (pre.heading_aug_deg, pre.target_noise_std, pre.route_target_prob) == (t.heading_aug_deg, 0.0, 0.0)
+    assert (fine["heading_aug_deg"], fine["target_noise_std"], fine["route_target_prob"]) == (
+        t.finetune_heading_aug_deg,
+        t.finetune_target_noise_std,
+        t.route_target_prob,
+    )
+    assert t.finetune_target_noise_std > 0 and t.finetune_heading_aug_deg != t.heading_aug_deg
+
+
 def test_heading_augmentation_rotates_target_and_future_together_and_only_in_training():
     """A straight walk north at 1 step/s: unaugmented, the waypoints are (0, 1..5) and the target (0, k). With the
     augmentation the target and the waypoints turn by one angle δ (|δ| ≤ heading_aug_deg) about the current

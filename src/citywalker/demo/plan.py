@@ -128,13 +128,18 @@ class TrainPlan:
         stride: label steps between training windows (1 = every window; targets are drawn anew each epoch).
         heading_aug_prob / heading_aug_deg: the samples' heading augmentation (target and future rotated
             together, `SampleConfig`): without it the policy learned to ignore its target and drove straight past
-            every corner in closed loop.
+            every corner in closed loop. `finetune_heading_aug_deg` is the fine-tuning's largest rotation: with the
+            mid-level features and target noise, 25° and 45° left the policy driving on past right-hand corners.
+        finetune_target_noise_std: Gaussian noise on the fine-tuning targets (step units, `SampleConfig`), as a
+            GPS error moves the robot's target: the policy learns its place on the walk from the images.
         route_target_prob: share of fine-tuning draws whose target lies on the run's route, not on its walked
             path (`SampleConfig`): the closed-loop robot heads for route waypoints, and only such samples show a
             swerve round a construction zone while the target stays on the route line.
-        encoder: the frozen image encoder. `efficientnet-lite0-grid3` (left / centre / right thirds of the
-            feature map): a ridge regression from two frames' features to the expert's sideways move 5 s ahead
-            reached R² 0.56 in unseen cities with it, −0.3 with the globally pooled `efficientnet-lite0`.
+        encoder: the frozen image encoder. `efficientnet-lite0-mid` (block 10 on a 3 × 6 grid): a ridge
+            regression from one frame's features to the robot's sideways offset from its route reached R² 0.68 in
+            unseen cities with it, 0.49 with `efficientnet-lite0-grid3` (the last layer's left / centre / right
+            thirds), whose R² for the sideways move 5 s ahead was 0.56 against −0.3 for the globally pooled
+            `efficientnet-lite0`.
     """
 
     width: int = 128
@@ -149,8 +154,10 @@ class TrainPlan:
     stride: int = 1
     heading_aug_prob: float = 0.5
     heading_aug_deg: float = 25.0
+    finetune_heading_aug_deg: float = 60.0
+    finetune_target_noise_std: float = 1.0
     route_target_prob: float = 1.0
-    encoder: str = "efficientnet-lite0-grid3"
+    encoder: str = "efficientnet-lite0-mid"
 
 
 @dataclass
