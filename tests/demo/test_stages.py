@@ -258,3 +258,13 @@ def test_closed_loop_findings_per_gps_level_and_pooled():
     assert "crossing 67 % vs 50 %; detour 50 % vs 17 %; crowd 67 % vs 50 %" in pooled
     assert "the policy beats straight-to-target on all of" in pooled
     assert _closed_loop_finding(summary, "none", [5.0]) is None
+
+
+def test_offline_finding_names_the_columns_either_way():
+    """One bad column (here Detour) can drag the scenario mean; the finding says which columns went which way."""
+    from citywalker.demo.report import _column_split
+
+    ft = {"Turn": {"maoe": 40.0}, "Detour": {"maoe": 50.0}, "Crowd": {"maoe": 8.0}, "All": {"maoe": 7.0}}
+    zs = {"Turn": {"maoe": 45.0}, "Detour": {"maoe": 13.0}, "Crowd": {"maoe": 10.0}, "All": {"maoe": 8.0}}
+    assert _column_split(ft, zs) == " (better in Turn, Crowd, All; not in Detour)"
+    assert _column_split({}, zs) == ""

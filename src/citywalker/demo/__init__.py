@@ -5,7 +5,7 @@
    (`citywalker sim record-expert`, `eval-sets`, `scenarios --detector annotations`);
 2. `label`: the videos labelled by visual odometry only (`citywalker label`), the labels scored against the
    simulator's ground truth (ATE after Sim(3) alignment, RPE) and thinned to the label rate;
-3. `features`: frozen-encoder features (`citywalker features`, efficientnet-lite0 with left / centre / right pooling);
+3. `features`: frozen-encoder features (`citywalker features`, efficientnet-lite0's mid-level block on a 3 × 6 grid);
 4. `pretrain` on the pseudo-labelled videos (the zero-shot model) and 5. `finetune` on the expert data;
 6. `evaluate` offline (Table 1 and Table 4 layouts with the constant-velocity and straight-to-target floors,
    `citywalker eval`) and 7. `closed-loop` (`citywalker closed-loop`, with the straight-to-target baseline);

@@ -1,4 +1,4 @@
-"""Stage 3: the feature cache of the frozen encoder (efficientnet-lite0-grid3 by default), for the label-rate web
+"""Stage 3: the feature cache of the frozen encoder (efficientnet-lite0-mid by default), for the label-rate web
 dataset and the two expert datasets.
 
 Only the frames that samples use are encoded: the web videos' VO poses were thinned to the label rate first and

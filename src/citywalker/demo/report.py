@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from citywalker.atomic import atomic_write_text
+from citywalker.dataset.evalset import SCENARIOS as SCENARIO_COLUMNS
 from citywalker.demo.runner import Context, argv, command_text
 
 KEY_SCENARIOS = ("crossing", "detour", "crowd")
@@ -99,6 +100,17 @@ def _median_ate(ctx: Context) -> float | None:
     return ctx.summary("label")["label_quality"].get("ate_percent_median")
 
 
+def _column_split(ft: dict[str, Any], zs: dict[str, Any]) -> str:
+    """ " (better in Turn, …, All; not in Detour)": the scenario columns (and All) where the fine-tuned model's
+    MAOE is lower than the zero-shot model's, so one bad column cannot hide behind the mean."""
+    cols = [c for c in (*SCENARIO_COLUMNS, "All") if None not in (ft.get(c, {}).get("maoe"), zs.get(c, {}).get("maoe"))]
+    if not cols:
+        return ""
+    better = [c for c in cols if ft[c]["maoe"] < zs[c]["maoe"]]
+    worse = [c for c in cols if c not in better]
+    return f" (better in {', '.join(better) or 'none'}; not in {', '.join(worse) or 'none'})"
+
+
 def findings(ctx: Context) -> list[str]:
     """The claims of the paper checked on this run, each stated as measured (true or not)."""
     import json
@@ -119,7 +131,8 @@ def findings(ctx: Context) -> list[str]:
         f"- Offline (scenario-mean MAOE, lower is better): fine-tuned {_fmt(ft, 1, '°')}, zero-shot "
         f"{_fmt(zs, 1, '°')}; floors: {floor_txt}. The fine-tuned model {verdict}"
         + (
-            f"; fine-tuning {'improves' if ft < zs else 'does not improve'} on zero-shot."
+            f"; fine-tuning {'improves' if ft < zs else 'does not improve'} on zero-shot"
+            f"{_column_split(off.get('fine-tuned', {}), off.get('zero-shot', {}))}."
             if ft is not None and zs is not None
             else "."
         )
