@@ -95,13 +95,16 @@ class EfficientNetLite0(FrameEncoder):
     def encode(self, x: torch.Tensor) -> torch.Tensor:
         """The stem and the blocks up to the last tap (`extract_features` when that is the head), each tap's
         output pooled over its grid, concatenated."""
-        net, last = self.net, max(i for i, _ in self.taps)
-        if last == HEAD and len(self.taps) == 1:
+        net, tapped = self.net, {i for i, _ in self.taps}
+        last = max(tapped)
+        if tapped == {HEAD}:
             maps = {HEAD: net.extract_features(x)}
         else:
             maps, f = {}, net._swish(net._bn0(net._conv_stem(x)))
             for i, block in enumerate(net._blocks[: last + 1]):
-                f = maps[i] = block(f, drop_connect_rate=0.0)
+                f = block(f, drop_connect_rate=0.0)
+                if i in tapped:  # keep only the maps that are pooled
+                    maps[i] = f
             if last == HEAD:
                 maps[HEAD] = net._swish(net._bn1(net._conv_head(f)))
         if self.pool == "avg":
