@@ -101,8 +101,8 @@ def _median_ate(ctx: Context) -> float | None:
 
 
 def _column_split(ft: dict[str, Any], zs: dict[str, Any]) -> str:
-    """ " (better in Turn, …, All; not in Detour)": the scenario columns (and All) where the fine-tuned model's
-    MAOE is lower than the zero-shot model's, so one bad column cannot hide behind the mean."""
+    """The scenario columns (and All) where the fine-tuned model's MAOE is lower than the zero-shot model's, and
+    the rest, as " (better in Turn, …, All; not in Detour)": one bad column cannot hide behind the mean."""
     cols = [c for c in (*SCENARIO_COLUMNS, "All") if None not in (ft.get(c, {}).get("maoe"), zs.get(c, {}).get("maoe"))]
     if not cols:
         return ""
