@@ -197,12 +197,18 @@ def test_only_fine_tuning_gets_route_targets_target_noise_and_its_own_rotation(t
     t = ctx.plan.train
     pre = pretrain_config(ctx).data.samples
     fine = finetune_file(ctx)["data"]["samples"]
-    assert (pre.heading_aug_deg, pre.target_noise_std, pre.route_target_prob) == (t.heading_aug_deg, 0.0, 0.0)
-    assert (fine["heading_aug_deg"], fine["target_noise_std"], fine["route_target_prob"]) == (
-        t.finetune_heading_aug_deg,
-        t.finetune_target_noise_std,
-        t.route_target_prob,
+    assert (pre.heading_aug_deg, pre.heading_aug_max_steps, pre.target_noise_std, pre.route_target_prob) == (
+        t.heading_aug_deg,
+        None,
+        0.0,
+        0.0,
     )
+    assert (fine["heading_aug_deg"], fine["heading_aug_max_steps"], fine["target_noise_std"]) == (
+        t.finetune_heading_aug_deg,
+        t.finetune_heading_aug_max_steps,
+        t.finetune_target_noise_std,
+    )
+    assert fine["route_target_prob"] == t.route_target_prob
     assert t.finetune_target_noise_std > 0 and t.finetune_heading_aug_deg != t.heading_aug_deg
 
 
@@ -234,6 +240,32 @@ def test_heading_augmentation_rotates_target_and_future_together_and_only_in_tra
     a = draw_sample(tr, 10, np.random.default_rng(5), off, augment=True)
     b = draw_sample(tr, 10, np.random.default_rng(5), off)
     np.testing.assert_array_equal(a.coords, b.coords)
+
+
+def test_heading_augmentation_spares_targets_beyond_its_reach():
+    """With `heading_aug_max_steps` = 20 on a straight walk north, every draw whose target lies more than 20 steps
+    ahead keeps the target (0, k) and the waypoints (0, 1..5); every nearer one is turned off the +y axis."""
+    from citywalker.dataset.samples import Track, draw_sample
+
+    n = 80
+    xy = np.stack([np.zeros(n), np.arange(n, dtype=float)], axis=1)
+    tr = Track("c", 0, np.arange(n), np.arange(n, dtype=float), xy, np.zeros(n), xy, np.zeros(n), 1.0)
+    cfg = SampleConfig(noise_std=0.0, heading_aug_prob=1.0, heading_aug_deg=30.0, heading_aug_max_steps=20)
+    near = far = 0
+    for seed in range(60):
+        s = draw_sample(tr, 10, np.random.default_rng(seed), cfg, augment=True)
+        if s.target_offset > 20:
+            far += 1
+            np.testing.assert_allclose(s.coords[5], [0, s.target_offset], atol=1e-6)
+            np.testing.assert_allclose(s.waypoints[:, 1], np.arange(1, 6), atol=1e-6)
+            np.testing.assert_allclose(s.waypoints[:, 0], 0, atol=1e-6)
+        else:
+            near += 1
+            assert abs(s.coords[5, 0]) > 1e-3 and abs(s.waypoints[4, 0]) > 1e-3
+            assert np.linalg.norm(s.coords[5]) == pytest.approx(s.target_offset, abs=1e-4)
+    assert near > 5 and far > 5
+    with pytest.raises(ValueError, match="heading_aug_max_steps"):
+        SampleConfig(heading_aug_max_steps=0)
 
 
 def test_closed_loop_findings_per_gps_level_and_pooled():

@@ -28,7 +28,9 @@ Heading augmentation (training draws only, `augment=True`; off by default): with
 δ ~ U(−`heading_aug_deg`, +`heading_aug_deg`), the history kept. Why: expert runs never leave their path, so in
 their agent frame the path is almost always straight ahead and a policy can ignore its target; a robot in closed
 loop drifts off its heading and must turn back towards the target. The rotated samples teach that the future
-follows the target.
+follows the target. With `heading_aug_max_steps` only draws whose target lies at most that many steps ahead are
+rotated: a far target off to the side (past a corner the walk has not reached) then keeps its meaning of "not
+yet", while the near targets a deployed robot heads for still teach turning towards the target.
 
 Target noise (training draws only, `augment=True`; off by default): Gaussian noise σ = `target_noise_std` (step
 units) is added to the target. Why: a deployed robot's target is the route waypoint minus its own position
@@ -96,6 +98,8 @@ class SampleConfig:
         heading_aug_prob: share of training draws whose target and future waypoints are rotated about the current
             position (see the module docstring); 0 = off. Evaluation sets are never augmented.
         heading_aug_deg: largest rotation of the heading augmentation, degrees.
+        heading_aug_max_steps: rotate only draws whose target lies at most this many label steps ahead; None =
+            any (see the module docstring).
         target_noise_std: σ of the Gaussian noise on the target, step units (training draws only); 0 = off.
         route_target_prob: share of training draws whose target is moved onto the clip's route; 0 = off.
         history_source: past positions from the poses or from the clip's GPS fixes.
@@ -115,6 +119,7 @@ class SampleConfig:
     noise_std: float = 0.1
     heading_aug_prob: float = 0.0
     heading_aug_deg: float = 25.0
+    heading_aug_max_steps: int | None = None
     target_noise_std: float = 0.0
     route_target_prob: float = 0.0
     history_source: Literal["poses", "gps"] = "poses"
@@ -149,6 +154,8 @@ class SampleConfig:
                 f"need heading_aug_prob in [0, 1] and heading_aug_deg in [0, 180], got {self.heading_aug_prob}, "
                 f"{self.heading_aug_deg}"
             )
+        if self.heading_aug_max_steps is not None and self.heading_aug_max_steps < 1:
+            raise ValueError(f"heading_aug_max_steps must be ≥ 1 or None, got {self.heading_aug_max_steps}")
 
     def __post_init__(self) -> None:
         self.arrived_steps = tuple(self.arrived_steps)  # type: ignore[assignment]
@@ -447,7 +454,8 @@ def draw_sample(
 ) -> Sample:
     """The sample at step j of a track. Random draws, in order: arrived?, target offset, 4×2 noise values, then
     (only with `augment` and a route) on the route?, then (only with `augment` and `heading_aug_prob` > 0)
-    augmented?, δ, then (only with `augment` and `target_noise_std` > 0) the 2 target noise values."""
+    augmented? and, if so and the target is within `heading_aug_max_steps`, δ, then (only with `augment` and
+    `target_noise_std` > 0) the 2 target noise values."""
     arrived = bool(rng.random() < config.arrived_prob)
     lo, hi = config.arrived_steps if arrived else config.target_steps
     hi = min(hi, len(tr) - 1 - j)
@@ -460,7 +468,8 @@ def draw_sample(
     future = to_agent_frame(tr.xy[j + 1 : j + 1 + HORIZON], tr.xy[j], tr.heading[j]) / s
     if augment and tr.route_xy is not None and rng.random() < config.route_target_prob:
         target = to_agent_frame(tr.route_xy[j + k], tr.xy[j], tr.heading[j]) / s
-    if augment and config.heading_aug_prob > 0 and rng.random() < config.heading_aug_prob:
+    near = config.heading_aug_max_steps is None or k <= config.heading_aug_max_steps
+    if augment and config.heading_aug_prob > 0 and rng.random() < config.heading_aug_prob and near:
         d = math.radians(rng.uniform(-config.heading_aug_deg, config.heading_aug_deg))
         rot = np.array([[math.cos(d), math.sin(d)], [-math.sin(d), math.cos(d)]])  # turns by d towards +x
         target, future = target @ rot.T, future @ rot.T

@@ -130,6 +130,11 @@ class TrainPlan:
             together, `SampleConfig`): without it the policy learned to ignore its target and drove straight past
             every corner in closed loop. `finetune_heading_aug_deg` is the fine-tuning's largest rotation: with the
             mid-level features and target noise, 25° and 45° left the policy driving on past right-hand corners.
+            `finetune_heading_aug_max_steps`: only fine-tuning draws whose target lies at most this many steps
+            ahead are rotated. Rotating far targets too taught the policy to turn early towards a target past a
+            corner (offline Detour MAOE 48.7°, 36.9° with 20); 10 scored 13.7° offline but lost closed-loop
+            detours and right turns (the runtime's sub-goals are ≤ 10 m away, yet 27 of 36 extra routes with a
+            perfect GPS against 32 with 20).
         finetune_target_noise_std: Gaussian noise on the fine-tuning targets (step units, `SampleConfig`), as a
             GPS error moves the robot's target: the policy learns its place on the walk from the images.
         route_target_prob: share of fine-tuning draws whose target lies on the run's route, not on its walked
@@ -155,6 +160,7 @@ class TrainPlan:
     heading_aug_prob: float = 0.5
     heading_aug_deg: float = 25.0
     finetune_heading_aug_deg: float = 60.0
+    finetune_heading_aug_max_steps: int | None = 20
     finetune_target_noise_std: float = 1.0
     route_target_prob: float = 1.0
     encoder: str = "efficientnet-lite0-mid"

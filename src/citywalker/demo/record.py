@@ -79,7 +79,7 @@ def eval_sample_config(ctx: Context):
 
 def train_sample_config(ctx: Context, expert: bool = False):
     """Training draws: the evaluation settings plus the heading augmentation and, when fine-tuning on the expert
-    runs (which carry their routes), its own largest rotation, target noise and the route targets (none ever
+    runs (which carry their routes), its own largest rotation and reach, target noise and the route targets (none ever
     applied to stored sets)."""
     import dataclasses
 
@@ -88,6 +88,7 @@ def train_sample_config(ctx: Context, expert: bool = False):
         eval_sample_config(ctx),
         heading_aug_prob=t.heading_aug_prob,
         heading_aug_deg=t.finetune_heading_aug_deg if expert else t.heading_aug_deg,
+        heading_aug_max_steps=t.finetune_heading_aug_max_steps if expert else None,
         target_noise_std=t.finetune_target_noise_std if expert else 0.0,
         route_target_prob=t.route_target_prob if expert else 0.0,
     )
