@@ -132,9 +132,9 @@ class TrainPlan:
             mid-level features and target noise, 25° and 45° left the policy driving on past right-hand corners.
             `finetune_heading_aug_max_steps`: only fine-tuning draws whose target lies at most this many steps
             ahead are rotated. Rotating far targets too taught the policy to turn early towards a target past a
-            corner (offline Detour MAOE 48.7°, 36.9° with 20); 10 scored 13.7° offline but lost closed-loop
-            detours and right turns (the runtime's sub-goals are ≤ 10 m away, yet 27 of 36 extra routes with a
-            perfect GPS against 32 with 20).
+            corner (offline Detour MAOE 48.7°, 36.9° with 20); 10 (the runtime's sub-goals are ≤ 10 m away)
+            scored a 13.7° offline scenario mean but lost closed-loop zones and right turns (27 of 36 extra
+            routes with a perfect GPS against 32 with 20).
         finetune_target_noise_std: Gaussian noise on the fine-tuning targets (step units, `SampleConfig`), as a
             GPS error moves the robot's target: the policy learns its place on the walk from the images.
         route_target_prob: share of fine-tuning draws whose target lies on the run's route, not on its walked
