@@ -247,6 +247,9 @@ def test_ctrl_c_stops_cleanly(kitti_video, tmp_path):
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        # a shell without job control starts background jobs with Ctrl-C ignored, and Python keeps that:
+        # the job must see SIGINT however the test run was launched
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     clips = out / "clips.jsonl"
     deadline = time.time() + 60
