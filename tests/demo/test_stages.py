@@ -212,15 +212,21 @@ def test_only_fine_tuning_gets_route_targets_target_noise_and_its_own_rotation(t
     assert t.finetune_target_noise_std > 0 and t.finetune_heading_aug_deg != t.heading_aug_deg
 
 
+def _walk_north(n: int = 80):
+    """A track walking north one step per second from the origin, heading north (label steps = metres)."""
+    from citywalker.dataset.samples import Track
+
+    xy = np.stack([np.zeros(n), np.arange(n, dtype=float)], axis=1)
+    return Track("c", 0, np.arange(n), np.arange(n, dtype=float), xy, np.zeros(n), xy, np.zeros(n), 1.0)
+
+
 def test_heading_augmentation_rotates_target_and_future_together_and_only_in_training():
     """A straight walk north at 1 step/s: unaugmented, the waypoints are (0, 1..5) and the target (0, k). With the
     augmentation the target and the waypoints turn by one angle δ (|δ| ≤ heading_aug_deg) about the current
     position, lengths kept, while the history stays; evaluation draws and heading_aug_prob = 0 are unchanged."""
-    from citywalker.dataset.samples import Track, draw_sample
+    from citywalker.dataset.samples import draw_sample
 
-    n = 80
-    xy = np.stack([np.zeros(n), np.arange(n, dtype=float)], axis=1)
-    tr = Track("c", 0, np.arange(n), np.arange(n, dtype=float), xy, np.zeros(n), xy, np.zeros(n), 1.0)
+    tr = _walk_north()
     cfg = SampleConfig(noise_std=0.0, heading_aug_prob=1.0, heading_aug_deg=30.0)
     plain = draw_sample(tr, 10, np.random.default_rng(3), cfg)  # augment defaults to False
     np.testing.assert_allclose(plain.waypoints, [[0, 1], [0, 2], [0, 3], [0, 4], [0, 5]], atol=1e-6)
@@ -245,11 +251,9 @@ def test_heading_augmentation_rotates_target_and_future_together_and_only_in_tra
 def test_heading_augmentation_spares_targets_beyond_its_reach():
     """With `heading_aug_max_steps` = 20 on a straight walk north, every draw whose target lies more than 20 steps
     ahead keeps the target (0, k) and the waypoints (0, 1..5); every nearer one is turned off the +y axis."""
-    from citywalker.dataset.samples import Track, draw_sample
+    from citywalker.dataset.samples import draw_sample
 
-    n = 80
-    xy = np.stack([np.zeros(n), np.arange(n, dtype=float)], axis=1)
-    tr = Track("c", 0, np.arange(n), np.arange(n, dtype=float), xy, np.zeros(n), xy, np.zeros(n), 1.0)
+    tr = _walk_north()
     cfg = SampleConfig(noise_std=0.0, heading_aug_prob=1.0, heading_aug_deg=30.0, heading_aug_max_steps=20)
     near = far = 0
     for seed in range(60):
