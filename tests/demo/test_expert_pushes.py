@@ -126,19 +126,23 @@ def _planned_gap(world, path, s, offsets) -> np.ndarray:
 
 def test_expert_keeps_its_clearance_round_a_construction_zone(city):
     """The planned line passes the zone (and its cones) with the asked gap between the 0.3 m disc and the props:
-    at 0.2 m it only just clears, at 0.5 m it swerves further; away from obstacles it stays on the route."""
+    at 0.2 m it only just clears, at 0.5 m and at the demo's 0.8 m it swerves further each time; away from
+    obstacles it stays on the route. At 0.8 m the swerve reaches the curb strip, and where a tree stands beside the
+    slope-limited way back the gap shrinks to 0.6 m: still more than 0.5 m gives."""
     from citywalker.sim.drivers import lateral_profile
 
     world, planner, _ = city
     path = planner.scenario("detour", np.random.default_rng(0))
     gaps = {}
-    for clearance in (0.2, 0.5):
+    for clearance in (0.2, 0.5, 0.8):
         s, off = lateral_profile(world, path, 0.3, clearance=clearance)
         gap = _planned_gap(world, path, s, off) - 0.3
-        assert gap.min() >= clearance - 0.1, f"clearance {clearance}: the line comes within {gap.min():.2f} m"
+        floor = 0.55 if clearance == 0.8 else clearance - 0.1
+        assert gap.min() >= floor, f"clearance {clearance}: the line comes within {gap.min():.2f} m"
         gaps[clearance] = (gap.min(), np.abs(off).max())
         assert np.mean(np.abs(off) < 1e-9) > 0.5  # most of the route needs no swerve
     assert gaps[0.5][1] > gaps[0.2][1] + 0.2  # the wider berth is a bigger swerve
+    assert gaps[0.8][1] > gaps[0.5][1] + 0.2
 
 
 def test_a_lane_offset_walks_beside_the_route_and_swerves_round_furniture(city):

@@ -83,7 +83,9 @@ class ExpertPlan:
             sideways push; `ExpertJob`, DART-style noise injection): the expert never leaves its path, so without
             them the data has no example of getting back onto it. Never in the test runs.
         clearance_m: the expert's gap to static obstacles (`ExpertJob`). With 0.2 m it passed construction zones
-            so closely that the policy, which learnt a little less than its swerve, hit every zone.
+            so closely that the policy, which learnt a little less than its swerve, hit every zone; with 0.5 m a
+            policy rotated only for near targets (`TrainPlan.finetune_heading_aug_max_steps` 10) turned back to
+            the route line before the zone's end and clipped it. 0.8 m (1.4 m off the line) leaves it that margin.
     """
 
     train_clips: int = 60
@@ -113,7 +115,7 @@ class ExpertPlan:
     )
     push_every_s: float = 10.0
     push_m: float = 1.2
-    clearance_m: float = 0.5
+    clearance_m: float = 0.8
 
 
 @dataclass
@@ -131,10 +133,9 @@ class TrainPlan:
             every corner in closed loop. `finetune_heading_aug_deg` is the fine-tuning's largest rotation: with the
             mid-level features and target noise, 25° and 45° left the policy driving on past right-hand corners.
             `finetune_heading_aug_max_steps`: only fine-tuning draws whose target lies at most this many steps
-            ahead are rotated. Rotating far targets too taught the policy to turn early towards a target past a
-            corner (offline Detour MAOE 48.7°, 36.9° with 20); 10 (the runtime's sub-goals are ≤ 10 m away)
-            scored a 13.7° offline scenario mean but lost closed-loop zones and right turns (27 of 36 extra
-            routes with a perfect GPS against 32 with 20).
+            ahead are rotated: 10, the runtime's sub-goal distances (≤ 10 m). Rotating far targets too taught the
+            policy to turn early towards a target past a corner (offline Detour MAOE 48.7° with every target,
+            36.9° with 20, 14.0° with 10).
         finetune_target_noise_std: Gaussian noise on the fine-tuning targets (step units, `SampleConfig`), as a
             GPS error moves the robot's target: the policy learns its place on the walk from the images.
         route_target_prob: share of fine-tuning draws whose target lies on the run's route, not on its walked
@@ -160,7 +161,7 @@ class TrainPlan:
     heading_aug_prob: float = 0.5
     heading_aug_deg: float = 25.0
     finetune_heading_aug_deg: float = 60.0
-    finetune_heading_aug_max_steps: int | None = 20
+    finetune_heading_aug_max_steps: int | None = 10
     finetune_target_noise_std: float = 1.0
     route_target_prob: float = 1.0
     encoder: str = "efficientnet-lite0-mid"
