@@ -40,7 +40,11 @@ def lateral_profile(
     world: World, path: Path, radius: float, preferred: float = 0.0, clearance: float = 0.2, step: float = 0.25
 ) -> tuple:
     """Offsets (metres, + = right of the direction of travel) along `path` that keep a disc of `radius` at least
-    `clearance` from static obstacles and on the walkable area. Returns (s samples, offsets)."""
+    `clearance` from static obstacles and on the walkable area. Returns (s samples, offsets).
+
+    The gap holds at the offsets each sample needs; the slope-limited ramps between them are not checked again, so
+    where a swerve ramps back past an obstacle on its other side (a curb-strip tree beside a construction zone) the
+    gap can shrink there: to 0.6 m with a clearance of 0.8 m in the test city."""
     s = np.arange(0.0, path.length + step, step)
     need = np.zeros_like(s)
     margin = radius + clearance
