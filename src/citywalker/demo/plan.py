@@ -135,7 +135,7 @@ class TrainPlan:
             `finetune_heading_aug_max_steps`: only fine-tuning draws whose target lies at most this many steps
             ahead are rotated: 10, the runtime's sub-goal distances (≤ 10 m). Rotating far targets too taught the
             policy to turn early towards a target past a corner (offline Detour MAOE 48.7° with every target,
-            36.9° with 20, 14.0° with 10).
+            36.9° with 20, 16.6° with 10 in the default run).
         finetune_target_noise_std: Gaussian noise on the fine-tuning targets (step units, `SampleConfig`), as a
             GPS error moves the robot's target: the policy learns its place on the walk from the images.
         route_target_prob: share of fine-tuning draws whose target lies on the run's route, not on its walked
