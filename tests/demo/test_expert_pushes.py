@@ -134,10 +134,10 @@ def test_expert_keeps_its_clearance_round_a_construction_zone(city):
     world, planner, _ = city
     path = planner.scenario("detour", np.random.default_rng(0))
     gaps = {}
-    for clearance in (0.2, 0.5, 0.8):
+    least_gap = {0.2: 0.1, 0.5: 0.4, 0.8: 0.55}  # the asked clearance less 0.1 m; at 0.8 m the ramp past a tree
+    for clearance, floor in least_gap.items():
         s, off = lateral_profile(world, path, 0.3, clearance=clearance)
         gap = _planned_gap(world, path, s, off) - 0.3
-        floor = 0.55 if clearance == 0.8 else clearance - 0.1
         assert gap.min() >= floor, f"clearance {clearance}: the line comes within {gap.min():.2f} m"
         gaps[clearance] = (gap.min(), np.abs(off).max())
         assert np.mean(np.abs(off) < 1e-9) > 0.5  # most of the route needs no swerve
