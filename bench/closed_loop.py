@@ -31,7 +31,7 @@ import numpy as np
 import torch
 
 from _policy import CPU_SMALL, random_policy
-from citywalker.deploy.closed_loop import ClosedLoopConfig, sim_config
+from citywalker.deploy.closed_loop import ClosedLoopConfig
 from citywalker.deploy.controller import Controller, ControllerConfig
 from citywalker.deploy.fusion import build_estimator
 from citywalker.deploy.navigator import Navigator, Plan, StraightPlanner
@@ -59,7 +59,8 @@ class ReencodePlanner(Navigator):
         self._prune(self.positions, t)
         coords = torch.as_tensor(self.coords(t, pose, np.asarray(goal)), dtype=torch.float32)[None]
         wp, logit = self.policy.predict_features(feats, coords)
-        return Plan(t, pose, wp[0].double().numpy() * self.step_length, float(torch.sigmoid(logit[0, 0])))
+        waypoints = wp[0].double().numpy() * self.step_length
+        return Plan(t, pose, waypoints, float(torch.sigmoid(logit[0, 0])), 1.0 / self.rate_hz)
 
 
 def make_runtime(robot: SimRobot, planner, plan_hz: float | None) -> Runtime:
@@ -104,8 +105,8 @@ def main() -> None:
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="torch thread counts to try")
     args = ap.parse_args()
     load_before = os.getloadavg()[0]
-    sim = sim_config(ClosedLoopConfig(), 2.5)
-    robots = [SimRobot.create(sim) for _ in range(4)]
+    robot_cfg = ClosedLoopConfig().robot_at(2.5)
+    robots = [SimRobot.create(robot_cfg) for _ in range(4)]
     policy = random_policy(EncoderConfig(name="efficientnet-lite0"), CPU_SMALL)
     results: dict[str, dict] = {}
     for threads in args.threads:

@@ -21,9 +21,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from citywalker.dataset.features import cache_features
 from citywalker.dataset.format import ClipRecord, Dataset, DatasetInfo, DatasetWriter
 from citywalker.dataset.frames import read_frames
+from citywalker.features import cache_features
 from citywalker.geometry import make_pose
 from citywalker.trajectory import Trajectory
 

@@ -33,9 +33,9 @@ import av
 import cv2
 import numpy as np
 
+from citywalker.camera import Intrinsics
 from citywalker.config import to_dict
-from citywalker.dataset.format import Dataset, Intrinsics
-from citywalker.odometry import scale_intrinsics
+from citywalker.dataset.format import Dataset
 from citywalker.video import probe, sample_frames
 
 REPO = Path(__file__).resolve().parents[1]
@@ -72,7 +72,7 @@ def make_video(kitti: Path, path: Path, seconds: float) -> Intrinsics:
         for pkt in st.encode():
             out.mux(pkt)
     p = [float(v) for v in (kitti / "calib.txt").read_text().split("P0:")[1].split()[:12]]
-    k = scale_intrinsics(Intrinsics(p[0], p[5], p[2], p[6]), (w0, h0), (W, sh))
+    k = Intrinsics(p[0], p[5], p[2], p[6]).scaled((w0, h0), (W, sh))
     return Intrinsics(k.fx, k.fy, k.cx, k.cy + top)
 
 

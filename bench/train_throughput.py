@@ -24,6 +24,7 @@ from pathlib import Path
 import torch
 
 from citywalker.models.checkpoint import EncoderConfig
+from citywalker.spec import PolicySpec
 from citywalker.training import load_train_config
 from citywalker.training.fit import build_module
 
@@ -71,7 +72,7 @@ def run(name: str) -> dict:
     if cfg.encoder.name.startswith("dinov2"):
         cfg.encoder = EncoderConfig(cfg.encoder.name, dict(cfg.encoder.options, weights="random"))
     encoder = cfg.encoder.build()
-    module = build_module(cfg, encoder=encoder, with_encoder=True)
+    module = build_module(cfg, PolicySpec.reference(), encoder=encoder, with_encoder=True)
     opt = torch.optim.AdamW(module.model.parameters(), lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay)
     fb, fs, rb, rs = PLAN[name]
     g = torch.Generator().manual_seed(0)

@@ -1,7 +1,7 @@
 """A ROS 2 robot for the citywalker runtime, in one file: camera + odometry in, /cmd_vel out, phone GPS via
 `citywalker serve-gps` running inside this process.
 
-    python examples/ros2_bridge.py --checkpoint model.ckpt --route walk.gpx --step-length 0.8 \
+    python examples/ros2_bridge.py --checkpoint model.ckpt --route walk.gpx --cruise-speed 0.8 \
         --image /camera/color/image_raw --odom /odom --cmd /cmd_vel
 
 Needs rclpy (a sourced ROS 2 install) and the message packages sensor_msgs, nav_msgs, geometry_msgs. Topics:
@@ -31,6 +31,7 @@ from citywalker.deploy import (
     ControllerConfig,
     Navigator,
     Reading,
+    RobotConfig,
     RouteTracker,
     Sensors,
     build_estimator,
@@ -86,7 +87,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description="drive a ROS 2 robot along a GPS route with a citywalker policy")
     ap.add_argument("--checkpoint", required=True)
     ap.add_argument("--route", required=True, help="CSV, GPX or GeoJSON of GPS waypoints")
-    ap.add_argument("--step-length", type=float, default=1.0, help="metres the robot walks per second")
+    ap.add_argument("--cruise-speed", type=float, default=1.0, help="m/s the robot walks at (÷ label rate = step)")
     ap.add_argument("--image", default="/camera/color/image_raw")
     ap.add_argument("--odom", default="/odom")
     ap.add_argument("--cmd", default="/cmd_vel")
@@ -94,6 +95,7 @@ def main() -> None:
     args = ap.parse_args()
 
     route = load_route(args.route)
+    robot_config = RobotConfig(cruise_speed_mps=args.cruise_speed, max_v=args.cruise_speed)
     gps = GpsServer().start()
     print_qr(gps.url)
     rclpy.init()
@@ -102,10 +104,10 @@ def main() -> None:
     spinner.start()
     runtime = Runtime(
         robot,
-        Navigator.from_checkpoint(args.checkpoint, step_length=args.step_length),
+        Navigator.from_checkpoint(args.checkpoint, robot_config),  # label rate etc. from the checkpoint
         build_estimator("fused", route.geo),  # phone GPS + the robot's odometry (Kalman filter)
         RouteTracker.for_route(route),
-        Controller(ControllerConfig(max_v=args.step_length)),
+        Controller(ControllerConfig(max_v=robot_config.max_v, max_omega=robot_config.max_omega)),
     )
     try:
         while not runtime.tracker.done:

@@ -23,3 +23,41 @@ def test_pick_passes_options_on_under_their_own_or_a_new_name():
 
     args = argparse.Namespace(host="::", port=8443, log="walk.csv", token=None)
     assert pick(args, "host", "port", log_path="log") == {"host": "::", "port": 8443, "log_path": "walk.csv"}
+
+
+class _RunsShell:
+    """A pickle payload: unpickling it would run a shell command."""
+
+    def __reduce__(self):
+        import os
+
+        return (os.system, ("touch /tmp/citywalker_cli_pwned",))
+
+
+def _cli(*args: str, cwd) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "citywalker", *args], capture_output=True, text=True, cwd=cwd)
+
+
+def test_user_errors_are_one_line_exit_2_no_traceback(tmp_path):
+    import pathlib
+
+    import torch
+
+    marker = pathlib.Path("/tmp/citywalker_cli_pwned")
+    marker.unlink(missing_ok=True)
+    evil = tmp_path / "evil.ckpt"
+    torch.save({"state_dict": {"model.predictor.x": torch.zeros(1)}, "hyper_parameters": _RunsShell()}, evil)
+    cases = {
+        "train": (["train", "missing.yaml"], "missing.yaml"),
+        "import-checkpoint": (["import-checkpoint", str(evil), "--out", str(tmp_path / "out.ckpt")], "system"),
+        "eval": (["eval", "--data", str(tmp_path / "no-such-dataset")], "no-such-dataset"),
+    }
+    for command, (argv, named) in cases.items():
+        r = _cli(*argv, cwd=tmp_path)
+        lines = r.stderr.strip().splitlines()
+        assert r.returncode == 2, (command, r.stderr)
+        assert len(lines) == 1 and lines[0].startswith(f"citywalker {command}: ") and named in lines[0], r.stderr
+        assert "Traceback" not in r.stderr
+    assert not marker.exists() and not (tmp_path / "out.ckpt").exists()
+    debug = _cli("--debug", "train", "missing.yaml", cwd=tmp_path)
+    assert debug.returncode == 2 and "Traceback" in debug.stderr  # the traceback on request

@@ -5,8 +5,9 @@ import numpy as np
 import pytest
 
 from citywalker import geometry as g
+from citywalker.camera import Intrinsics
 from citywalker.config import ConfigError, apply_overrides, load_config, save_config
-from citywalker.dataset.format import ClipRecord, Dataset, DatasetError, DatasetWriter, Intrinsics, Segment
+from citywalker.dataset.format import ClipRecord, Dataset, DatasetError, DatasetWriter, Segment
 from citywalker.trajectory import (
     Trajectory,
     TrajectoryFormatError,

@@ -16,11 +16,12 @@ from typing import Any, TypeVar
 import yaml
 
 from citywalker.atomic import atomic_write_text
+from citywalker.errors import CitywalkerError
 
 T = TypeVar("T")
 
 
-class ConfigError(ValueError):
+class ConfigError(CitywalkerError, ValueError):
     """A configuration that cannot be loaded; the message names the source and the key."""
 
 
@@ -46,6 +47,8 @@ def _check_type(value: Any, tp: Any, where: str) -> Any:
             raise ConfigError(f"{where}: {value!r} is not one of {list(args)}")
         return value
     if dataclasses.is_dataclass(tp):
+        if isinstance(value, tp):  # an already built config: check it as if it had been read from a file
+            value = to_dict(value)
         if not isinstance(value, dict):
             raise ConfigError(f"{where}: expected a mapping, found {type(value).__name__}")
         return _from_dict(tp, value, where)
@@ -89,7 +92,16 @@ def _from_dict(cls: type[T], data: dict, where: str) -> T:
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
     unknown = sorted(set(data) - set(fields))
     if unknown:
-        raise ConfigError(f"{where}: unknown key(s) {unknown} for {cls.__name__}; known: {sorted(fields)}")
+        at = f"{where}: " if where else ""
+        raise ConfigError(f"{at}unknown key(s) {unknown} for {cls.__qualname__}; known: {sorted(fields)}")
+    missing = sorted(
+        n
+        for n, f in fields.items()
+        if n not in data and f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+    )
+    if missing:
+        at = f"{where}: " if where else ""
+        raise ConfigError(f"{at}missing key(s) {missing} for {cls.__qualname__}")
     kwargs = {}
     for name, value in data.items():
         kwargs[name] = _check_type(value, hints[name], f"{where}.{name}" if where else name)
@@ -112,6 +124,12 @@ def from_dict(cls: type[T], data: dict, source: str = "") -> T:
         return _from_dict(cls, data, "")
     except ConfigError as e:
         raise ConfigError(f"{source}: {e}" if source else str(e)) from None
+
+
+def build(cls: type[T], **fields: Any) -> T:
+    """A config from keyword values, checked as a file would be (types, nested configs, `validate()`), so a bad
+    value from a command line or a script is a `ConfigError` naming the field, not a failure deep inside a job."""
+    return from_dict(cls, fields, source=cls.__name__)
 
 
 def to_dict(obj: Any) -> Any:

@@ -11,11 +11,21 @@ from pathlib import Path
 import numpy as np
 
 from citywalker.atomic import atomic_write_text
+from citywalker.errors import CitywalkerError
 from citywalker.geometry import poses_to_tum_rows, tum_rows_to_poses
 
 
-class TrajectoryFormatError(ValueError):
+class TrajectoryFormatError(CitywalkerError, ValueError):
     """A trajectory file that cannot be read; the message names the file, the line and the problem."""
+
+
+@dataclass
+class Segment:
+    """Rows [start, stop) of a clip's pose file that form one trajectory (one world frame and scale)."""
+
+    start: int
+    stop: int
+    end_reason: str = "end"  # why tracking stopped: end, few_inliers, black_frame, cut, ...
 
 
 @dataclass

@@ -8,11 +8,11 @@ import cv2
 import numpy as np
 import pytest
 
-from citywalker.dataset.datamodule import SampleDataset
 from citywalker.dataset.format import Dataset, DatasetError
 from citywalker.dataset.samples import SampleConfig, SampleIndex, build_eval_set
 from citywalker.dataset.teleop import import_teleop, read_teleop_trajectory
 from citywalker.geometry import GeoReference
+from citywalker.training.data import SampleDataset
 
 REF = GeoReference(40.6943, -73.9867)
 
@@ -101,7 +101,6 @@ def test_import_then_samples_flags_and_frames(tmp_path):
     )
     np.testing.assert_allclose(quiet.coords[0, :5], [[0, -4], [0, -3], [0, -2], [0, -1], [0, 0]], atol=1e-3)
     # the frames of a sample are the records' images, found through citywalker.video
-    pytest.importorskip("citywalker.video")
     item = SampleDataset(ds, es, inputs="frames")[0]
     rows = es.obs_rows[0]
     want = (

@@ -4,7 +4,6 @@ second run skips every stage."""
 from __future__ import annotations
 
 import json
-import time
 from pathlib import Path
 
 import numpy as np
@@ -86,8 +85,8 @@ def test_tiny_demo_end_to_end(tmp_path: Path, capsys):
         if line.startswith("!["):
             assert (out / line.split("](", 1)[1].rstrip(")")).exists(), line
 
-    # a second run finds every stage complete
-    t0 = time.perf_counter()
+    # a second run finds every stage complete and rewrites nothing
+    written = {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file()}
     assert main(["demo", "--scale", "tiny", "--out", str(out), "--no-progress"]) == 0
     assert capsys.readouterr().out.count("skipped") == len(STAGE_NAMES)
-    assert time.perf_counter() - t0 < 30
+    assert {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file()} == written

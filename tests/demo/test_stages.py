@@ -183,10 +183,11 @@ def test_printed_commands_redo_exactly_what_the_demo_runs(tmp_path: Path):
                 "clearance_m": "clearance",
             },
         )
+    from citywalker.cli.closed_loop import config_from_args
+
     cl = parser.parse_args(closed_loop.closed_loop_commands(ctx)[0][1:])
     cfg = closed_loop.closed_loop_config(ctx)
-    assert isinstance(cfg, ClosedLoopConfig)
-    _same_as_cli(cfg, cl)
+    assert isinstance(cfg, ClosedLoopConfig) and config_from_args(cl) == cfg
 
 
 def test_only_fine_tuning_gets_route_targets_target_noise_and_its_own_rotation(tmp_path: Path):
@@ -304,3 +305,21 @@ def test_offline_finding_names_the_columns_either_way():
     zs = {"Turn": {"maoe": 45.0}, "Detour": {"maoe": 13.0}, "Crowd": {"maoe": 10.0}, "All": {"maoe": 8.0}}
     assert _column_split(ft, zs) == " (better in Turn, Crowd, All; not in Detour)"
     assert _column_split({}, zs) == ""
+
+
+def _advance_ten(item: int) -> int:
+    from citywalker.progress import advance
+
+    for _ in range(10):
+        advance(1)
+    return item * 2
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_a_bar_over_long_items_counts_the_work_they_report(workers, capsys):
+    """map_items' bar with `work` moves as the items report through citywalker.progress.advance, from worker
+    processes too (the record stage's bar counts frames, not its three jobs)."""
+    from citywalker.demo.parallel import map_items
+
+    assert map_items(_advance_ten, [1, 2, 3], workers, "work", "frame", progress=True, work=[10, 10, 10]) == [2, 4, 6]
+    assert "30/30" in capsys.readouterr().err

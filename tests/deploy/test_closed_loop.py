@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 import pytest
+from tiny_policy import save_tiny_policy
 
 from citywalker.cli import main
 from citywalker.deploy.closed_loop import EpisodeResult, markdown_table, summarise
@@ -11,7 +12,6 @@ from citywalker.deploy.closed_loop import EpisodeResult, markdown_table, summari
 
 @pytest.mark.slow
 def test_closed_loop_command_runs_reports_and_resumes(tiny_ckpt, tmp_path, capsys):
-    pytest.importorskip("moderngl")
     out = tmp_path / "cl"
     argv = ["closed-loop", "--checkpoint", str(tiny_ckpt), "--episodes", "2", "--gps-noise", "1.0"]
     argv += ["--max-time", "6", "--pedestrians", "10", "--plot-episodes", "1", "--out", str(out)]
@@ -36,6 +36,14 @@ def test_closed_loop_command_runs_reports_and_resumes(tiny_ckpt, tmp_path, capsy
     assert main(argv) == 0  # everything done: the re-run only re-reads and re-reports
     assert len((out / "episodes.jsonl").read_text().splitlines()) == 4
     assert "closed-loop: success" in capsys.readouterr().out
+    # a resume with another model, or other settings, would report one model's episodes under another's name
+    other = save_tiny_policy(tmp_path / "other.ckpt", seed=1)
+    swapped = [str(other) if a == str(tiny_ckpt) else a for a in argv]
+    for changed, says in ((swapped, "checkpoint"), ([*argv, "--cruise-speed", "0.8"], "cruise_speed_mps: 1.0 → 0.8")):
+        assert main(changed) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and says in err[0] and "another --out" in err[0], err
+    assert len((out / "episodes.jsonl").read_text().splitlines()) == 4  # nothing was added
 
 
 def _ep(planner, scenario, outcome, t, path, route=80.0, collisions=0, red=0):

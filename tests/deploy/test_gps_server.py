@@ -189,9 +189,10 @@ def test_qr_code_prints_the_url_and_decodes(capsys):
     assert decoded == url  # an independent decoder reads the terminal QR code back
 
 
-def test_chromium_page_streams_a_fix_to_server_and_runtime(server):
-    if not CHROMIUM.exists():
-        pytest.skip("/usr/bin/chromium is missing: install Debian's chromium package (scripts/setup.sh does)")
+def test_chromium_page_streams_a_fix_to_server_and_runtime(server, require):
+    require(
+        CHROMIUM.exists(), "/usr/bin/chromium is missing: install Debian's chromium package (scripts/setup.sh does)"
+    )
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as p:

@@ -7,6 +7,7 @@ import torch
 import citywalker
 from citywalker.deploy.fusion import Pose
 from citywalker.deploy.navigator import Navigator, NavigatorInputError, StaleInputError, StraightPlanner
+from citywalker.deploy.robot import RobotConfig
 
 
 def frames_seq(n, seed=0):
@@ -101,7 +102,8 @@ def test_input_validation(policy):
 
 
 def test_from_checkpoint_and_reset(tiny_ckpt):
-    nav = Navigator.from_checkpoint(tiny_ckpt, step_length=1.0)
+    nav = Navigator.from_checkpoint(tiny_ckpt, RobotConfig(cruise_speed_mps=1.0))
+    assert nav.step_length == 1.0 and nav.rate_hz == 1.0  # 1 m/s at the checkpoint's 1 Hz
     walk_north(nav, frames_seq(3), dt=1.0)
     nav.reset()
     assert not nav.features and not nav.positions
@@ -116,11 +118,3 @@ def test_straight_planner_walks_at_the_goal():
     np.testing.assert_allclose(plan.waypoints[:, 1], 0.0, atol=1e-9)
     np.testing.assert_allclose(plan.world()[-1], [0.0, 5.0], atol=1e-9)
     assert plan.arrival_prob is None
-
-
-def test_label_rate_is_read_from_the_training_config():
-    from citywalker.deploy.navigator import trained_label_rate
-
-    assert trained_label_rate({"data": {"samples": {"label_rate_hz": 2.0}}}) == 2.0
-    assert trained_label_rate({"data": {"samples": {"label_rate_hz": None}}}) is None
-    assert trained_label_rate(None) is None

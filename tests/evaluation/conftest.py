@@ -10,6 +10,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from citywalker.spec import PolicySpec
+
 
 def _varint(v: int) -> bytes:
     out = bytearray()
@@ -133,7 +135,8 @@ def build_tiny_expert(root, clips=(("walk_a", 0.35), ("walk_b", -0.3), ("walk_c"
 
     import cv2
 
-    from citywalker.dataset.format import ClipRecord, DatasetInfo, DatasetWriter, Intrinsics
+    from citywalker.camera import Intrinsics
+    from citywalker.dataset.format import ClipRecord, DatasetInfo, DatasetWriter
     from citywalker.trajectory import Trajectory
 
     w, h = 80, 60
@@ -180,7 +183,9 @@ def tiny_checkpoint(tmp_path):
         torch.manual_seed(seed)
         model = CityWalkerModel(ModelConfig(width=32, depth=1, heads=2, ff_dim=64), encoder_dim=32)
         path = tmp_path / name
-        save_policy(path, model, EncoderConfig(name="tiny", options={"dim": 32, "seed": seed}))
+        save_policy(
+            path, model, EncoderConfig(name="tiny", options={"dim": 32, "seed": seed}), spec=PolicySpec.reference()
+        )
         return path
 
     return make

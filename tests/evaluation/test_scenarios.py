@@ -5,7 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from citywalker.config import ConfigError
 from citywalker.dataset.evalset import SCENARIOS
+from citywalker.errors import CitywalkerError
 from citywalker.evaluation.detectors import (
     DETECTORS,
     Detections,
@@ -147,7 +149,7 @@ def test_registry_every_backend_builds_or_says_why():
     for name in names:
         try:
             det = build_detector(name)
-        except DetectorError as e:
+        except CitywalkerError as e:  # a missing model file or package, or a required option
             assert name in ("opencv-dnn", "maskrcnn"), f"{name} should build with defaults: {e}"
             assert ("model" in str(e)) or ("torchvision" in str(e)) or ("weights" in str(e))
             continue
@@ -160,15 +162,13 @@ def test_registry_every_backend_builds_or_says_why():
         else:
             with pytest.raises(DetectorError, match="annotations"):
                 det.detect(frame)
-    assert set(DETECTORS) == set(names)
+    assert DETECTORS.names() == names
 
 
-def test_maskrcnn_without_torchvision_says_so():
-    pytest.importorskip("cv2")
+def test_maskrcnn_without_torchvision_says_so(require):
     import importlib.util
 
-    if importlib.util.find_spec("torchvision") is not None:
-        pytest.skip("torchvision present here")
+    require(importlib.util.find_spec("torchvision") is None, "torchvision is installed here: this checks its absence")
     with pytest.raises(DetectorError, match="torchvision"):
         build_detector("maskrcnn")
 
@@ -177,7 +177,7 @@ def test_options_parsing_and_errors(tmp_path):
     assert parse_option_strings(["model=a.pb", "size=[300, 300]"]) == {"model": "a.pb", "size": "[300, 300]"}
     with pytest.raises(DetectorError, match="key=value"):
         parse_option_strings(["oops"])
-    with pytest.raises(DetectorError, match="unknown option"):
+    with pytest.raises(ConfigError, match=r"hog: unknown key\(s\) \['colour'\]"):
         build_detector("hog", colour="red")
     with pytest.raises(DetectorError, match="not found"):
         build_detector("opencv-dnn", model=str(tmp_path / "missing.pb"))

@@ -13,13 +13,14 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from media import kitti_frames, write_audio_only, write_frames, write_video
 
+from citywalker.camera import Intrinsics
 from citywalker.config import to_dict
-from citywalker.dataset.format import Dataset, Intrinsics
+from citywalker.dataset.format import Dataset
 from citywalker.labeling import LabelConfig, clip_spans, plan_clips, run_label_job
-from citywalker.odometry import evaluate, scale_intrinsics
+from citywalker.odometry import evaluate
 from citywalker.trajectory import Trajectory, read_kitti, write_tum
+from media import kitti_frames, write_audio_only, write_frames, write_video
 
 SRC = Path(__file__).resolve().parents[2] / "src"
 SMALL = (612, 184)  # KITTI frames at half size: fast, still trackable
@@ -36,7 +37,7 @@ def kitti_video(kitti07, tmp_path_factory) -> tuple[Path, np.ndarray]:
     times = np.loadtxt(kitti07 / "times.txt")
     path = tmp_path_factory.mktemp("kv") / "drive.mp4"
     write_frames(path, kitti_frames(kitti07, range(80), SMALL), 2.0 + times)
-    k = scale_intrinsics(Intrinsics(707.0912, 707.0912, 601.8873, 183.1104), (1226, 370), SMALL)
+    k = Intrinsics(707.0912, 707.0912, 601.8873, 183.1104).scaled((1226, 370), SMALL)
     (path.parent / "drive.intrinsics.json").write_text(json.dumps(to_dict(k)))
     return path, times
 
@@ -184,8 +185,8 @@ def test_optional_backends_name_their_install_step(tmp_path):
     assert res.returncode == 2 and "unknown VO backend" in res.stderr
 
 
-def test_ray_engine_gives_the_same_outputs(kitti_video, tmp_path):
-    pytest.importorskip("ray")
+def test_ray_engine_gives_the_same_outputs(kitti_video, tmp_path, require):
+    require.module("ray")
     path, _ = kitti_video
     cfg = dict(pose_rate_hz=5.0, clip_seconds=4.0, min_clip_seconds=1.0, workers=2)
     run_label_job([path], tmp_path / "a", LabelConfig(**cfg), progress=False)
@@ -196,6 +197,19 @@ def test_ray_engine_gives_the_same_outputs(kitti_video, tmp_path):
         ).read_text()
 
 
+def _copies(video: Path, n: int, folder: Path) -> list[Path]:
+    """`n` links to one video (with its intrinsics sidecar) under other names: a job long enough that a signal
+    sent after its first clips always finds it running."""
+    folder.mkdir()
+    out = []
+    for i in range(n):
+        link = folder / f"drive{i}.mp4"
+        link.symlink_to(video)
+        (folder / f"drive{i}.intrinsics.json").symlink_to(video.with_suffix(".intrinsics.json"))
+        out.append(link)
+    return out
+
+
 @pytest.mark.slow
 def test_resume_after_kill_leaves_no_half_clip(kitti_video, tmp_path):
     """Kill a real `citywalker label` mid-job (SIGKILL), check every recorded clip is whole, re-run, and get the
@@ -203,8 +217,9 @@ def test_resume_after_kill_leaves_no_half_clip(kitti_video, tmp_path):
     path, _ = kitti_video
     args = ["--pose-rate", "10", "--clip-seconds", "1", "--workers", "1", "--no-progress"]
     out = tmp_path / "killed"
+    videos = [str(v) for v in _copies(path, 6, tmp_path / "videos")]
     proc = subprocess.Popen(
-        [sys.executable, "-m", "citywalker", "label", str(path), "--out", str(out), *args],
+        [sys.executable, "-m", "citywalker", "label", *videos, "--out", str(out), *args],
         env=dict(os.environ, PYTHONPATH=str(SRC)),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -219,20 +234,20 @@ def test_resume_after_kill_leaves_no_half_clip(kitti_video, tmp_path):
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     done = Dataset(out).records(status=None)
-    assert 2 <= len(done) < 8
+    assert 2 <= len(done) < 6 * 8
     for r in done:
         if r.status == "ok":
             ds = Dataset(out)
             assert len(ds.poses(r.id)) == r.counts["poses"] and "segments" in ds.meta(r.id)
     assert not list(out.rglob("*.tmp*")) or all(p.name.startswith(".") for p in out.rglob("*.tmp*"))
-    res = cli("label", str(path), "--out", str(out), *args)
+    res = cli("label", *videos, "--out", str(out), *args)
     assert f"{len(done)} already done" in res.stdout, res.stderr
     ref = tmp_path / "ref"
-    assert cli("label", str(path), "--out", str(ref), *args).returncode == res.returncode
+    assert cli("label", *videos, "--out", str(ref), *args).returncode == res.returncode
     a, b = Dataset(out), Dataset(ref)
     key = [(r.id, r.status, r.error, r.counts) for r in b.records(status=None)]
     assert [(r.id, r.status, r.error, r.counts) for r in a.records(status=None)] == key
-    assert len(b.records()) >= 4
+    assert len(b.records()) >= 6 * 4
     for r in b.records():
         assert a.path("poses", r.id).read_text() == b.path("poses", r.id).read_text()
 
@@ -240,8 +255,9 @@ def test_resume_after_kill_leaves_no_half_clip(kitti_video, tmp_path):
 def test_ctrl_c_stops_cleanly(kitti_video, tmp_path):
     path, _ = kitti_video
     out = tmp_path / "int"
+    videos = [str(v) for v in _copies(path, 6, tmp_path / "videos")]
     proc = subprocess.Popen(
-        [sys.executable, "-m", "citywalker", "label", str(path), "--out", str(out), "--clip-seconds", "1"]
+        [sys.executable, "-m", "citywalker", "label", *videos, "--out", str(out), "--clip-seconds", "1"]
         + ["--pose-rate", "10", "--workers", "2", "--no-progress"],
         env=dict(os.environ, PYTHONPATH=str(SRC)),
         stdout=subprocess.PIPE,

@@ -90,10 +90,9 @@ def test_damaged_encoder_weights_are_detected(imported, tmp_path):
         citywalker.load_policy(tmp_path / "damaged.ckpt")
 
 
-def test_full_size_layout_maps_exactly():
+def test_full_size_layout_maps_exactly(require):
     """The official names and shapes (ViT-B/14 + 16 × 768) map onto our model and transformers' Dinov2Model."""
-    if not OFFICIAL_NAMES.exists():
-        pytest.skip(f"{OFFICIAL_NAMES} not present")
+    require.path(OFFICIAL_NAMES)
     from transformers import Dinov2Config, Dinov2Model
 
     from citywalker.models.citywalker import CityWalkerModel

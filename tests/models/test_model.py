@@ -68,10 +68,9 @@ def test_bad_inputs_and_config():
         CityWalkerModel(ModelConfig(width=30, heads=4), 30)
 
 
-def test_paper_config_names_and_shapes_match_the_official_model():
+def test_paper_config_names_and_shapes_match_the_official_model(require):
     """Non-encoder tensors of the paper-size model carry the official names and shapes (the stray layer aside)."""
-    if not OFFICIAL_NAMES.exists():
-        pytest.skip(f"{OFFICIAL_NAMES} not present")
+    require.path(OFFICIAL_NAMES)
     official = {}
     for line in OFFICIAL_NAMES.read_text().splitlines():
         if line and not line.startswith("#"):

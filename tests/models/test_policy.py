@@ -9,7 +9,9 @@ import torch
 
 import citywalker
 from citywalker.models import CheckpointError, CityWalkerModel, EncoderConfig, ModelConfig, save_policy
+from citywalker.models.checkpoint import VERSION
 from citywalker.models.encoders import build_encoder
+from citywalker.spec import PolicySpec
 
 TINY = ModelConfig(width=32, depth=1, heads=2, ff_dim=64)
 ENC = EncoderConfig(name="tiny", options={"dim": 32})
@@ -20,7 +22,7 @@ def tiny_ckpt(tmp_path):
     torch.manual_seed(0)
     model = CityWalkerModel(TINY, encoder_dim=32)
     path = tmp_path / "tiny.ckpt"
-    save_policy(path, model, ENC)
+    save_policy(path, model, ENC, spec=PolicySpec.reference())
     return path, model.eval()
 
 
@@ -48,7 +50,9 @@ def test_embedded_encoder_weights_are_restored(tmp_path):
     with torch.no_grad():
         enc.conv1.weight.mul_(2.0)  # weights that a rebuild by name would not reproduce
     model = CityWalkerModel(TINY, encoder_dim=32)
-    save_policy(tmp_path / "e.ckpt", model, ENC, encoder_module=enc, embed_encoder_weights=True)
+    save_policy(
+        tmp_path / "e.ckpt", model, ENC, spec=PolicySpec.reference(), encoder_module=enc, embed_encoder_weights=True
+    )
     policy = citywalker.load_policy(tmp_path / "e.ckpt")
     torch.testing.assert_close(policy.encoder.conv1.weight, enc.conv1.weight)
 
@@ -92,8 +96,37 @@ def test_bad_files_give_clear_errors(tmp_path, tiny_ckpt):
     torch.save(raw, tmp_path / "future.ckpt")
     with pytest.raises(CheckpointError, match="version 99"):
         citywalker.load_policy(tmp_path / "future.ckpt")
-    raw["citywalker"]["version"] = 1
+    raw["citywalker"]["version"] = VERSION
     raw["state_dict"]["model.wp_predictor.weight"] = torch.zeros(3, 3)
     torch.save(raw, tmp_path / "shape.ckpt")
     with pytest.raises(CheckpointError, match="do not fit"):
         citywalker.load_policy(tmp_path / "shape.ckpt")
+
+
+def test_a_spec_field_missing_is_named_and_version_1_migrates(tiny_ckpt, tmp_path):
+    import copy
+
+    path, _ = tiny_ckpt
+    raw = torch.load(path, weights_only=True)
+    gone = copy.deepcopy(raw)
+    del gone["citywalker"]["policy"]["spec"]["label_rate_hz"]
+    torch.save(gone, tmp_path / "gone.ckpt")
+    with pytest.raises(CheckpointError, match=r"missing key\(s\) \['label_rate_hz'\] for PolicySpec"):
+        citywalker.load_policy(tmp_path / "gone.ckpt")
+    old = copy.deepcopy(raw)  # a checkpoint as version 1 wrote it: no spec
+    old["citywalker"]["version"] = 1
+    del old["citywalker"]["policy"]["spec"]
+    torch.save(old, tmp_path / "v1.ckpt")
+    with pytest.raises(CheckpointError, match="migrate-checkpoint"):
+        citywalker.load_policy(tmp_path / "v1.ckpt")
+    from citywalker.cli import main
+
+    assert main(["migrate-checkpoint", str(tmp_path / "v1.ckpt"), "--out", str(tmp_path / "v2.ckpt")]) == 2  # rate?
+    assert (
+        main(["migrate-checkpoint", str(tmp_path / "v1.ckpt"), "--out", str(tmp_path / "v2.ckpt"), "--label-rate", "2"])
+        == 0
+    )
+    migrated = citywalker.load_policy(tmp_path / "v2.ckpt")
+    assert migrated.spec.label_rate_hz == 2.0 and migrated.spec.context == 5 and migrated.spec.step_stats is None
+    for k, v in citywalker.load_policy(path).model.state_dict().items():
+        torch.testing.assert_close(migrated.model.state_dict()[k], v)

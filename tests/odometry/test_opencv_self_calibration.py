@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 import pytest
 
-from citywalker.dataset.format import Intrinsics
+from citywalker.camera import Intrinsics
 from citywalker.odometry import build_backend, evaluate
 from citywalker.odometry.base import ClipSpan
 from citywalker.trajectory import Trajectory, read_kitti

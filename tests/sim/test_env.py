@@ -106,22 +106,40 @@ def test_success_when_following_the_route(quiet):
     )
 
 
+def _clear_approach(world):
+    """A start on the sidewalk 2.5 m in front of a building face that stands on the lot's edge, heading straight
+    at the face, with no prop within 1 m of the line: driving on must end in a collision with that building."""
+    for b in world.buildings:
+        for blk in world.blocks:
+            lot, c = blk.lot, b.rect
+            faces = [
+                (c.y0 - lot.y0, ((c.x0 + c.x1) / 2, c.y0 - 2.5), 0.0),  # south face, heading north
+                (lot.y1 - c.y1, ((c.x0 + c.x1) / 2, c.y1 + 2.5), math.pi),
+                (c.x0 - lot.x0, (c.x0 - 2.5, (c.y0 + c.y1) / 2), math.pi / 2),  # west face, heading east
+                (lot.x1 - c.x1, (c.x1 + 2.5, (c.y0 + c.y1) / 2), -math.pi / 2),
+            ]
+            for gap, (x, y), heading in faces:
+                if abs(gap) > 1e-6 or not lot.contains((c.x0 + c.x1) / 2, (c.y0 + c.y1) / 2):
+                    continue
+                line = [(x + math.sin(heading) * d, y + math.cos(heading) * d) for d in np.arange(0.0, 2.6, 0.1)]
+                hits = [world.nearest_obstacle(px, py, 1.0) for px, py in line]
+                if world.surface(x, y) == "sidewalk" and all(h is None or h[0] == "building" for h in hits):
+                    return x, y, heading
+    raise AssertionError("no clear approach to a building face in this city")
+
+
 def test_collision_with_a_building(quiet):
     quiet.reset(seed=0, scenario="forward")
-    w = quiet.world
-    # face the nearest lot and drive straight at it
-    p = quiet.pose
-    lot = min((b.lot for b in w.blocks), key=lambda r: r.distance(p.x, p.y))
-    cx, cy = lot.center
-    target = math.atan2(cx - p.x, cy - p.y)
-    quiet._h = target
-    for _ in range(200):
+    x, y, heading = _clear_approach(quiet.world)
+    quiet._x, quiet._y, quiet._h = x, y, heading
+    for _ in range(50):
         _, done, info = quiet.step(1.0, 0.0)
         if done:
             break
-    assert quiet.episode.outcome in ("collision", "off_walkable")
-    if quiet.episode.outcome == "collision":
-        assert quiet.episode.collisions[-1]["with"] in ("building", "tree", "bench", "bin", "lamp", "bollard", "pole")
+    assert quiet.episode.outcome == "collision" and quiet.episode.collisions[-1]["with"] == "building"
+    # it stopped where its disc first touched the face: 2.5 m − its radius ahead, within one step of 0.2 m
+    moved = math.hypot(quiet.pose.x - x, quiet.pose.y - y)
+    assert 2.5 - quiet.cfg.robot_radius_m - 0.21 <= moved <= 2.5 - quiet.cfg.robot_radius_m + 1e-6
 
 
 def test_off_walkable_on_the_road(quiet):

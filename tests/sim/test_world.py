@@ -11,7 +11,7 @@ from citywalker.geometry import GeoReference
 from citywalker.sim import GpsConfig, GpsModel
 from citywalker.sim.lights import ALL_RED_S, YELLOW_S, LightSchedule
 from citywalker.sim.meshes import city_mesh
-from citywalker.sim.planner import SCENARIOS, RoutePlanner
+from citywalker.sim.planner import ROUTE_KINDS, RoutePlanner
 from citywalker.sim.world import CROSSWALK, LOT, ROAD, SIDEWALK, World
 
 from .conftest import small_config
@@ -39,7 +39,7 @@ def test_surfaces_of_a_block_and_its_crossing():
             assert w.surface(p.x, p.y) in (SIDEWALK, CROSSWALK, LOT), p
 
 
-@pytest.mark.parametrize("name", SCENARIOS)
+@pytest.mark.parametrize("name", ROUTE_KINDS)
 def test_scenario_routes(name):
     w = World.generate(small_config().city, 2)
     planner = RoutePlanner(w)

@@ -4,11 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import pytest
-
 import citywalker
 from citywalker.cli import main
-from citywalker.config import ConfigError
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
@@ -37,5 +34,6 @@ def test_train_then_finetune(tmp_path, capsys):
     policy = citywalker.load_policy(ft / "last.ckpt")
     assert policy.config.model.width == 32 and policy.config.training["optim"]["lr"] == 5e-5
     assert policy.config.training["trainer"]["precision"] == "bf16-mixed"  # bf16 autocast works on CPU
-    with pytest.raises(ConfigError, match="fine-tuning takes model and encoder"):
-        main(["finetune", str(ft_yaml), "model.width=64", "--from", str(out / "last.ckpt")])
+    capsys.readouterr()
+    assert main(["finetune", str(ft_yaml), "model.width=64", "--from", str(out / "last.ckpt")]) == 2
+    assert "citywalker finetune: " in capsys.readouterr().err  # one line: "… fine-tuning takes model and encoder …"

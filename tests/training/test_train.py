@@ -11,6 +11,7 @@ import yaml
 import citywalker
 from citywalker.config import ConfigError
 from citywalker.models.checkpoint import CheckpointError
+from citywalker.spec import PolicySpec
 from citywalker.training import load_train_config, train
 from citywalker.training.fit import build_module
 from citywalker.training.synthetic import SyntheticDataModule, SyntheticNavigation, constant_velocity
@@ -27,7 +28,7 @@ def _val_error(policy, ds):
 def test_loss_falls_and_beats_constant_velocity(tiny_cfg):
     cfg = tiny_cfg("learn", "trainer.max_epochs=4", "synthetic.train=512")
     held_out = SyntheticNavigation(256, 32, seed=1234)
-    untrained = build_module(cfg)
+    untrained = build_module(cfg, PolicySpec.reference())
     with torch.no_grad():
         from citywalker.training.losses import policy_losses
 
@@ -69,7 +70,7 @@ def test_resume_equals_uninterrupted_run(tiny_cfg):
 def test_finetune_starts_from_checkpoint(tiny_cfg):
     base = train(tiny_cfg("base", "trainer.max_epochs=1"), progress=False)
     ft_cfg = tiny_cfg("ft", "trainer.max_epochs=1", "optim.lr=5.0e-5")
-    module = build_module(ft_cfg)
+    module = build_module(ft_cfg, PolicySpec.reference())
     from citywalker.training.fit import load_initial_weights
 
     load_initial_weights(module, base.last_checkpoint)
@@ -85,7 +86,7 @@ def test_raw_frames_with_encoder_in_the_loop(tiny_cfg):
     """Batches of frames encoded on the fly give the same loss as batches of the same frames' features."""
     cfg = tiny_cfg("frames")
     enc = cfg.encoder.build()
-    module = build_module(cfg, encoder=enc, with_encoder=True).eval()
+    module = build_module(cfg, PolicySpec.reference(), encoder=enc, with_encoder=True).eval()
     ds = SyntheticNavigation(4, 32, seed=0, frames=32)
     frames = {k: v for k, v in ds.data.items() if not k.endswith("_features")}
     feats = dict(frames)

@@ -8,7 +8,7 @@ from citywalker.cli.common import Stopwatch, add_command, add_threads_option, se
 
 
 def register(sub) -> None:
-    from citywalker.deploy.closed_loop import PLANNERS, SCENARIOS, ClosedLoopConfig
+    from citywalker.deploy.closed_loop import ROUTE_KINDS, ClosedLoopConfig
 
     d = ClosedLoopConfig()
     p = add_command(
@@ -20,16 +20,23 @@ def register(sub) -> None:
     p.add_argument("--checkpoint", type=Path, default=None, help="policy checkpoint (needed for the policy planner)")
     p.add_argument("--episodes", type=int, default=d.episodes, help="episodes per planner and GPS level")
     p.add_argument("--gps-noise", type=float, nargs="+", default=list(d.gps_noise), help="GPS σ levels (m)")
-    p.add_argument("--scenarios", nargs="+", default=list(d.scenarios), choices=SCENARIOS, help="scenarios, in turn")
-    p.add_argument("--planners", nargs="+", default=list(d.planners), choices=PLANNERS, help="what drives")
+    p.add_argument(
+        "--scenarios", nargs="+", default=list(d.scenarios), choices=ROUTE_KINDS, help="route kinds, in turn"
+    )
+    p.add_argument("--planners", nargs="+", default=list(d.planners), help="registered planners (policy, straight, …)")
     p.add_argument(
         "--position-source", default=d.position_source, choices=("gps", "odometry", "fused"), help="pose source"
     )
     p.add_argument("--seed", type=int, default=d.seed, help="first episode seed")
-    p.add_argument("--city-seed", type=int, default=d.city_seed, help="simulated city")
-    p.add_argument("--pedestrians", type=int, default=d.pedestrians, help="pedestrians in the city")
-    p.add_argument("--max-time", type=float, default=d.max_time, help="seconds per episode (0 = automatic)")
-    p.add_argument("--step-length", type=float, default=d.step_length, help="robot metres per label step")
+    p.add_argument("--city-seed", type=int, default=d.robot.sim.seed, help="simulated city")
+    p.add_argument("--pedestrians", type=int, default=d.robot.sim.pedestrians, help="pedestrians in the city")
+    p.add_argument("--max-time", type=float, default=d.robot.sim.timeout_s, help="seconds per episode (0 = automatic)")
+    p.add_argument(
+        "--cruise-speed",
+        type=float,
+        default=d.robot.cruise_speed_mps,
+        help="the robot's cruise speed (m/s); ÷ the policy's label rate = its step length",
+    )
     p.add_argument("--plan-hz", type=float, default=d.plan_hz, help="policy re-plan rate (0 = every control step)")
     p.add_argument(
         "--route-simplify",
@@ -49,32 +56,37 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def run(args) -> int:
-    from citywalker.deploy.closed_loop import ClosedLoopConfig, run_closed_loop
+def config_from_args(args):
+    """The `ClosedLoopConfig` that the parsed options describe."""
+    import dataclasses
 
-    watch = Stopwatch()
-    set_threads(args)
-    cfg = ClosedLoopConfig(
+    from citywalker.config import build
+    from citywalker.deploy.closed_loop import ClosedLoopConfig
+
+    robot = ClosedLoopConfig().robot
+    sim = dataclasses.replace(robot.sim, seed=args.city_seed, pedestrians=args.pedestrians, timeout_s=args.max_time)
+    return build(
+        ClosedLoopConfig,
         episodes=args.episodes,
         scenarios=tuple(args.scenarios),
         planners=tuple(args.planners),
         gps_noise=tuple(args.gps_noise),
         position_source=args.position_source,
         seed=args.seed,
-        city_seed=args.city_seed,
-        pedestrians=args.pedestrians,
-        max_time=args.max_time,
-        step_length=args.step_length,
+        robot=dataclasses.replace(robot, cruise_speed_mps=args.cruise_speed, sim=sim),
         plan_hz=args.plan_hz,
         route_simplify_m=args.route_simplify,
         target_lookahead_m=args.target_lookahead,
         plot_episodes=args.plot_episodes,
     )
-    try:
-        rows = run_closed_loop(cfg, args.checkpoint, args.out)
-    except ValueError as e:
-        print(f"closed-loop: {e}")
-        return 2
+
+
+def run(args) -> int:
+    from citywalker.deploy.closed_loop import run_closed_loop
+
+    watch = Stopwatch()
+    set_threads(args)
+    rows = run_closed_loop(config_from_args(args), args.checkpoint, args.out)
     print((args.out / "closed_loop.md").read_text())
     best = ", ".join(
         f"{r['planner']} σ={r['gps_noise']:g}: {100 * r['success_rate']:.0f} %" for r in rows if r["group"] == "all"

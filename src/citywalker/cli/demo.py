@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 from citywalker.cli.common import Stopwatch, add_command
@@ -35,15 +34,10 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from citywalker.config import ConfigError
     from citywalker.demo import make_plan, run_demo
 
     watch = Stopwatch()
-    try:
-        plan = make_plan(args.scale, args.hours, args.workers)
-        report = run_demo(plan, args.out, args.only, args.redo, progress=not args.no_progress)
-    except (ConfigError, ValueError) as e:
-        print(f"demo: {e}", file=sys.stderr)
-        return 2
+    plan = make_plan(args.scale, args.hours, args.workers)
+    report = run_demo(plan, args.out, args.only, args.redo, progress=not args.no_progress)
     print(f"\ndemo: {plan.scale} run finished in {watch}; report: {report}")
     return 0

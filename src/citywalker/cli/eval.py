@@ -43,10 +43,11 @@ def _named(item: str) -> tuple[str, str]:
 
 
 def run(args) -> int:
-    import sys
-
+    from citywalker.config import ConfigError
+    from citywalker.dataset.evalset import SCENARIOS
     from citywalker.evaluation.report import write_report
     from citywalker.evaluation.run import evaluate
+    from citywalker.models.checkpoint import CheckpointError
 
     watch = Stopwatch()
     methods = []
@@ -55,34 +56,22 @@ def run(args) -> int:
     methods += [_named(c) for c in args.compare]
     for _, path in methods:
         if not Path(path).is_file():
-            print(f"eval: {path}: no such checkpoint", file=sys.stderr)
-            return 2
-    from citywalker.dataset.evalset import SCENARIOS
-
+            raise CheckpointError(f"{path}: no such checkpoint")
     bad = sorted(set(args.qualitative or []) - {*SCENARIOS, "All"})
     if bad:
-        print(f"eval: --qualitative: unknown scenario(s) {bad}; known: {[*SCENARIOS, 'All']}", file=sys.stderr)
-        return 2
+        raise ConfigError(f"--qualitative: unknown scenario(s) {bad}; known: {[*SCENARIOS, 'All']}")
     run_name = methods[0][0] if methods else "baselines"
     out = args.out or Path("results") / f"{run_name}-{args.split}"
-    try:
-        ev = evaluate(
-            args.data,
-            methods,
-            split=args.split,
-            min_dist=args.min_dist,
-            baselines=not args.no_baselines,
-            batch_size=args.batch_size,
-            seed=args.seed,
-        )
-    except (ValueError, OSError) as e:
-        print(f"eval: {e}", file=sys.stderr)
-        return 2
-    try:
-        paths = write_report(ev, out, plots=not args.no_plots, qualitative_for=args.qualitative)
-    except ValueError as e:
-        print(f"eval: {e}", file=sys.stderr)
-        return 2
+    ev = evaluate(
+        args.data,
+        methods,
+        split=args.split,
+        min_dist=args.min_dist,
+        baselines=not args.no_baselines,
+        batch_size=args.batch_size,
+        seed=args.seed,
+    )
+    paths = write_report(ev, out, plots=not args.no_plots, qualitative_for=args.qualitative)
     head = ev.methods[0]
     mean, every = head.scores.get("Mean"), head.scores["All"]
     maoe = f"{every.maoe:.1f}°" if every.maoe is not None else "n/a"

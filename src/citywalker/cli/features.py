@@ -67,19 +67,12 @@ def _encoder_kwargs(args) -> dict:
 
 
 def run_features(args) -> int:
-    from citywalker.dataset.features import cache_features
-    from citywalker.dataset.format import Dataset, DatasetError
+    from citywalker.dataset.format import Dataset
+    from citywalker.features import cache_features
 
     set_threads(args)
-    try:
-        ds = Dataset(args.dataset)
-        summary = cache_features(ds, args.encoder, _encoder_kwargs(args), args.batch_size, args.engine, args.address)
-    except (DatasetError, KeyError, RuntimeError, ValueError) as e:
-        print(f"features: {e}", file=sys.stderr)
-        return 2
-    except TypeError as e:
-        print(f"features: encoder {args.encoder!r} does not take these options ({e})", file=sys.stderr)
-        return 2
+    ds = Dataset(args.dataset)
+    summary = cache_features(ds, args.encoder, _encoder_kwargs(args), args.batch_size, args.engine, args.address)
     for cid, err in summary.failed.items():
         print(f"features: {cid} failed: {err}", file=sys.stderr)
     print(summary.line())
@@ -87,40 +80,31 @@ def run_features(args) -> int:
 
 
 def run_eval_sets(args) -> int:
-    from citywalker.config import ConfigError, load_config
+    from citywalker.config import load_config
     from citywalker.dataset.evalset import EvalSet
-    from citywalker.dataset.format import Dataset, DatasetError
+    from citywalker.dataset.format import Dataset
     from citywalker.dataset.samples import SampleConfig, write_eval_set
 
     watch = Stopwatch()
-    try:
-        ds = Dataset(args.dataset)
-        config = load_config(SampleConfig, args.config, args.overrides)
-        made = []
-        for split in args.splits:
-            if not ds.records(status="ok", split=split):
-                print(f"eval-sets: no ok clips in split {split!r}, skipped", file=sys.stderr)
-                continue
-            path, built = write_eval_set(ds, split, args.seed, config, overwrite=args.overwrite)
-            es = EvalSet.load(path)
-            flags = "with scenario flags" if es.flags is not None else "no scenario flags yet"
-            made.append(f"{split}: {len(es)} samples{'' if built else ' (kept)'}, {flags}")
-    except (ConfigError, DatasetError, ValueError) as e:
-        print(f"eval-sets: {e}", file=sys.stderr)
-        return 2
+    ds = Dataset(args.dataset)
+    config = load_config(SampleConfig, args.config, args.overrides)
+    made = []
+    for split in args.splits:
+        if not ds.records(status="ok", split=split):
+            print(f"eval-sets: no ok clips in split {split!r}, skipped", file=sys.stderr)
+            continue
+        path, built = write_eval_set(ds, split, args.seed, config, overwrite=args.overwrite)
+        es = EvalSet.load(path)
+        flags = "with scenario flags" if es.flags is not None else "no scenario flags yet"
+        made.append(f"{split}: {len(es)} samples{'' if built else ' (kept)'}, {flags}")
     print(f"eval-sets: {'; '.join(made) or 'nothing to draw'} → {ds.root / 'eval'} (seed {args.seed}, {watch})")
     return 0 if made else 1
 
 
 def run_import_teleop(args) -> int:
-    from citywalker.dataset.format import DatasetError
     from citywalker.dataset.teleop import import_teleop
 
     watch = Stopwatch()
-    try:
-        summary = import_teleop(args.teleop, args.out, copy=args.copy)
-    except (DatasetError, ValueError, OSError) as e:
-        print(f"import-teleop: {e}", file=sys.stderr)
-        return 2
+    summary = import_teleop(args.teleop, args.out, copy=args.copy)
     print(f"import-teleop: {summary} → {args.out} ({watch})")
     return 0

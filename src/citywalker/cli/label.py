@@ -9,6 +9,7 @@ from pathlib import Path
 import yaml
 
 from citywalker.cli.common import add_command, add_config_options
+from citywalker.config import ConfigError
 
 
 def register(sub) -> None:
@@ -62,23 +63,17 @@ def _parse_params(items: list[str]) -> dict:
     out = {}
     for item in items:
         if "=" not in item:
-            raise SystemExit(f"--vo-param {item!r}: expected KEY=VALUE")
+            raise ConfigError(f"--vo-param {item!r}: expected KEY=VALUE")
         k, v = item.split("=", 1)
         out[k.strip()] = yaml.safe_load(v)
     return out
 
 
 def run_label(args) -> int:
-    from citywalker.config import ConfigError, load_config
-    from citywalker.dataset.format import DatasetError
+    from citywalker.config import build, load_config, to_dict
     from citywalker.labeling import LabelConfig, run_label_job
-    from citywalker.odometry import BackendUnavailable
 
-    try:
-        cfg = load_config(LabelConfig, args.config, args.overrides)
-    except ConfigError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
+    cfg = load_config(LabelConfig, args.config, args.overrides)
     flags = {
         "vo": args.vo,
         "pose_rate_hz": args.pose_rate,
@@ -89,16 +84,10 @@ def run_label(args) -> int:
         "engine": args.engine,
         "ray_address": args.address,
     }
-    for k, v in flags.items():
-        if v is not None:
-            setattr(cfg, k, v)
-    cfg.vo_params = {**cfg.vo_params, **_parse_params(args.vo_param)}
-    cfg.retry_failed = cfg.retry_failed or args.retry_failed
-    try:
-        summary = run_label_job(args.inputs, args.out, cfg, progress=not args.no_progress)
-    except (BackendUnavailable, DatasetError, ValueError, KeyError, TypeError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
+    fields = to_dict(cfg) | {k: v for k, v in flags.items() if v is not None}
+    fields["vo_params"] = {**cfg.vo_params, **_parse_params(args.vo_param)}
+    fields["retry_failed"] = cfg.retry_failed or args.retry_failed
+    summary = run_label_job(args.inputs, args.out, build(LabelConfig, **fields), progress=not args.no_progress)
     for clip_id, why in summary.failures:
         print(f"failed {clip_id}: {why}", file=sys.stderr)
     print(summary.line())

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
-from citywalker.cli.common import Stopwatch, add_command, add_eval_set_options
+from citywalker.cli.common import Stopwatch, add_command, add_eval_set_options, pick
 
 
 def register(sub) -> None:
@@ -55,40 +56,29 @@ def _auto_detector(dataset, split: str) -> str:
 def run(args) -> int:
     import sys
 
+    from citywalker.config import build
     from citywalker.dataset.format import Dataset
-    from citywalker.evaluation.detectors import DetectorError, parse_option_strings
+    from citywalker.evaluation.detectors import parse_option_strings
     from citywalker.evaluation.metrics import shares
     from citywalker.evaluation.run import load_or_build_eval_set
     from citywalker.evaluation.scenarios import ScenarioConfig, label_dataset
 
     watch = Stopwatch()
-    try:
-        dataset = Dataset(args.dataset)
-        evalset, built = load_or_build_eval_set(dataset, args.split, args.seed)
-        if built:
-            print(f"scenarios: drew eval/{args.split}.npz ({len(evalset)} samples, seed {args.seed})", file=sys.stderr)
-        if evalset.flags is not None:
-            print(f"scenarios: replacing the stored flags (from {evalset.flag_source})", file=sys.stderr)
-        name = _auto_detector(dataset, args.split) if args.detector == "auto" else args.detector
-        cfg = ScenarioConfig(
-            turn_deg=args.turn_deg,
-            detour_deg=args.detour_deg,
-            min_action_m=args.min_action_m,
-            light_score=args.light_score,
-            person_score=args.person_score,
-            proximity_area=args.proximity_area,
-            crowd_persons=args.crowd_persons,
-        )
-        out = label_dataset(
-            args.dataset,
-            args.split,
-            None if name == "none" else name,
-            parse_option_strings(args.detector_option),
-            cfg,
-        )
-    except (DetectorError, KeyError, ValueError, OSError) as e:
-        print(f"scenarios: {e}", file=sys.stderr)
-        return 2
+    dataset = Dataset(args.dataset)
+    evalset, built = load_or_build_eval_set(dataset, args.split, args.seed)
+    if built:
+        print(f"scenarios: drew eval/{args.split}.npz ({len(evalset)} samples, seed {args.seed})", file=sys.stderr)
+    if evalset.flags is not None:
+        print(f"scenarios: replacing the stored flags (from {evalset.flag_source})", file=sys.stderr)
+    name = _auto_detector(dataset, args.split) if args.detector == "auto" else args.detector
+    cfg = build(ScenarioConfig, **pick(args, *(f.name for f in dataclasses.fields(ScenarioConfig))))
+    out = label_dataset(
+        args.dataset,
+        args.split,
+        None if name == "none" else name,
+        parse_option_strings(args.detector_option),
+        cfg,
+    )
     info = out.info["scenarios"]
     sh = shares(out.flags)
     parts = ", ".join(f"{s} {sh[s]:.0f} %" if s not in info["unlabelled"] else f"{s} not labelled" for s in sh)

@@ -6,7 +6,8 @@ import argparse
 from pathlib import Path
 
 from citywalker.cli.common import Stopwatch, add_command, pick
-from citywalker.sim.planner import SCENARIOS
+from citywalker.config import ConfigError
+from citywalker.sim.planner import ROUTE_KINDS
 
 
 def register(sub) -> None:
@@ -45,7 +46,7 @@ def register(sub) -> None:
     _video_options(e, fps=15, fps_help="video frame rate, a multiple of --pose-hz (default 15)")
     e.add_argument("--pose-hz", type=float, default=5.0, help="rate of poses and annotations (default 5)")
     e.add_argument("--camera-height", type=float, default=0.5, help="robot camera height in metres (default 0.5)")
-    e.add_argument("--scenarios", nargs="+", default=list(SCENARIOS), help="route kinds cycled over the clips")
+    e.add_argument("--scenarios", nargs="+", default=list(ROUTE_KINDS), help="route kinds cycled over the clips")
     e.add_argument(
         "--push-every", type=float, default=0.0, help="mean seconds between pushes off the path (default 0: none)"
     )
@@ -72,7 +73,7 @@ def _walks(args: argparse.Namespace) -> int:
     from citywalker.sim.recorder import WalkJob, record_walks
 
     if not 0.0 <= args.driving_fraction <= 1.0:
-        raise SystemExit("--driving-fraction must be between 0 and 1")
+        raise ConfigError("--driving-fraction must be between 0 and 1")
     sw = Stopwatch()
     job = WalkJob(**pick(args, "out", "hours", "seed", *_VIDEO, "clip_minutes", "driving_fraction"))
     res = record_walks(job)
@@ -98,10 +99,7 @@ def _expert(args: argparse.Namespace) -> int:
         clearance_m="clearance",
     )
     job = ExpertJob(**picked, scenarios=tuple(args.scenarios), push_every_s=args.push_every)
-    try:
-        res = record_expert(job)
-    except ValueError as e:
-        raise SystemExit(f"record-expert: {e}") from None
+    res = record_expert(job)
     print(
         f"expert dataset {args.out}: {res['recorded']} clips recorded, {res['failed']} failed, "
         f"{res['skipped']} already done, in {sw}"

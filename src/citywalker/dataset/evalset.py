@@ -33,13 +33,14 @@ SAMPLE_ARRAYS = (
 
 @dataclass
 class EvalSet:
-    """N stored samples. Array contracts (agent frame: x right, y forward; step units unless said):
+    """N stored samples. Array contracts (agent frame: x right, y forward; step units unless said; C = context,
+    H = horizon, 5 and 5 by default):
 
     clip_ids (N,) str; t (N,) source seconds of the current frame;
-    obs_rows / future_rows (N, 5) int pose-row indices of frames t−4..t and t+1..t+5 (feature rows);
-    obs_times (N, 5) source seconds of the past frames (for decoding pixels);
-    coords (N, 6, 2) float32: 5 past positions (last = (0, 0)) and the target;
-    waypoints (N, 5, 2) float32: ground-truth future positions; arrival (N,) float32 0/1;
+    obs_rows (N, C) / future_rows (N, H) int pose-row indices of frames t−C+1..t and t+1..t+H (feature rows);
+    obs_times (N, C) source seconds of the past frames (for decoding pixels);
+    coords (N, C + 1, 2) float32: C past positions (last = (0, 0)) and the target;
+    waypoints (N, H, 2) float32: ground-truth future positions; arrival (N,) float32 0/1;
     step_length (N,) metres (or VO units for web clips) per step: multiply step units by it to get metres;
     flags (N, 6) bool in SCENARIOS order, or None until labelled; flag_source names the labeller.
     """
@@ -58,14 +59,14 @@ class EvalSet:
     info: dict[str, Any] = field(default_factory=dict)  # seed, sample config, dataset root, split
 
     def __post_init__(self) -> None:
-        n = len(self.clip_ids)
+        n, c, h = len(self.clip_ids), self.context, self.horizon
         shapes = {
             "t": (n,),
-            "obs_rows": (n, 5),
-            "future_rows": (n, 5),
-            "obs_times": (n, 5),
-            "coords": (n, 6, 2),
-            "waypoints": (n, 5, 2),
+            "obs_rows": (n, c),
+            "future_rows": (n, h),
+            "obs_times": (n, c),
+            "coords": (n, c + 1, 2),
+            "waypoints": (n, h, 2),
             "arrival": (n,),
             "step_length": (n,),
         }
@@ -78,6 +79,16 @@ class EvalSet:
 
     def __len__(self) -> int:
         return len(self.clip_ids)
+
+    @property
+    def context(self) -> int:
+        """C: past positions and frames per sample."""
+        return int(np.shape(self.obs_rows)[1]) if np.ndim(self.obs_rows) == 2 else 0
+
+    @property
+    def horizon(self) -> int:
+        """H: ground-truth waypoints per sample."""
+        return int(np.shape(self.waypoints)[1]) if np.ndim(self.waypoints) == 3 else 0
 
     def metres(self, steps: np.ndarray) -> np.ndarray:
         """Step-unit points (N, K, 2) → metres, using each sample's step length."""

@@ -27,34 +27,17 @@ import numpy as np
 
 from citywalker import __version__
 from citywalker.atomic import atomic_write_json, atomic_write_text
+from citywalker.camera import Intrinsics
 from citywalker.config import ConfigError, from_dict, git_revision, to_dict
-from citywalker.trajectory import Trajectory, read_tum, write_tum
+from citywalker.errors import CitywalkerError
+from citywalker.trajectory import Segment, Trajectory, read_tum, write_tum
 
 FORMAT_VERSION = 1
 CLIP_ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 
 
-class DatasetError(ValueError):
+class DatasetError(CitywalkerError, ValueError):
     """A dataset folder that cannot be read; the message names the file and the problem."""
-
-
-@dataclass
-class Intrinsics:
-    """Pinhole intrinsics in pixels of the frames at (width, height)."""
-
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-
-    @classmethod
-    def default_for(cls, width: int, height: int, fx_at_640: float = 410.0) -> Intrinsics:
-        """The paper's assumption (fx = fy = 410 px at 640×360), scaled to the frame width."""
-        f = fx_at_640 * width / 640.0
-        return cls(f, f, width / 2.0, height / 2.0)
-
-    def matrix(self) -> np.ndarray:
-        return np.array([[self.fx, 0, self.cx], [0, self.fy, self.cy], [0, 0, 1.0]])
 
 
 @dataclass
@@ -92,15 +75,6 @@ class ClipRecord:
     def validate(self) -> None:
         if not CLIP_ID_RE.match(self.id):
             raise ValueError(f"clip id {self.id!r} must be letters, digits, '_', '-', '.'")
-
-
-@dataclass
-class Segment:
-    """Rows [start, stop) of a clip's pose file that form one trajectory (one world frame and scale)."""
-
-    start: int
-    stop: int
-    end_reason: str = "end"  # why tracking stopped: end, few_inliers, black_frame, cut, ...
 
 
 class Dataset:

@@ -63,7 +63,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from citywalker.config import to_dict
+from citywalker.config import ConfigError, to_dict
 from citywalker.dataset.evalset import SCENARIOS, EvalSet, eval_set_path
 from citywalker.dataset.format import Dataset, DatasetError
 from citywalker.dataset.gps import interpolate_fixes, read_gps
@@ -74,9 +74,8 @@ from citywalker.geometry import (
     project_to_ground,
     to_agent_frame,
 )
+from citywalker.spec import CONTEXT, HORIZON
 
-CONTEXT = 5  # past positions t−4..t (the model's observation window)
-HORIZON = 5  # future waypoints t+1..t+5
 MIN_GPS_SPREAD_M = 2.0  # RMS spread of a segment's fixes below which the GPS ↔ pose rotation is not fitted
 
 
@@ -86,6 +85,8 @@ class SampleConfig:
 
     Attributes:
         label_rate_hz: rate of the label grid; None = the dataset's `label_rate_hz` (1 Hz by default).
+        context: past positions (and frames) of a window, t−context+1 … t (the paper: 5).
+        horizon: future waypoints of a window, t+1 … t+horizon (the paper: 5).
         grid_tolerance: how far (fraction of a label period) a pose row may lie from a grid time.
         stride: label steps between the current steps of consecutive windows (reference: 5).
         arrived_prob: probability that a sample is drawn as arrived.
@@ -110,6 +111,8 @@ class SampleConfig:
     """
 
     label_rate_hz: float | None = None
+    context: int = CONTEXT
+    horizon: int = HORIZON
     grid_tolerance: float = 0.25
     stride: int = 5
     arrived_prob: float = 0.3
@@ -129,33 +132,35 @@ class SampleConfig:
 
     def validate(self) -> None:
         if self.label_rate_hz is not None and self.label_rate_hz <= 0:
-            raise ValueError(f"label_rate_hz must be positive, got {self.label_rate_hz}")
+            raise ConfigError(f"label_rate_hz must be positive, got {self.label_rate_hz}")
+        if self.context < 2 or self.horizon < 1:
+            raise ConfigError(f"context must be ≥ 2 and horizon ≥ 1, got {self.context}, {self.horizon}")
         if not 0 < self.grid_tolerance < 0.5:
-            raise ValueError(f"grid_tolerance must be in (0, 0.5), got {self.grid_tolerance}")
+            raise ConfigError(f"grid_tolerance must be in (0, 0.5), got {self.grid_tolerance}")
         if self.stride < 1:
-            raise ValueError(f"stride must be ≥ 1, got {self.stride}")
+            raise ConfigError(f"stride must be ≥ 1, got {self.stride}")
         if not 0 <= self.arrived_prob <= 1:
-            raise ValueError(f"arrived_prob must be in [0, 1], got {self.arrived_prob}")
+            raise ConfigError(f"arrived_prob must be in [0, 1], got {self.arrived_prob}")
         a0, a1 = self.arrived_steps
         b0, b1 = self.target_steps
         if not (1 <= a0 <= a1 < b0 <= b1):
-            raise ValueError(
+            raise ConfigError(
                 f"need 1 ≤ arrived_steps[0] ≤ arrived_steps[1] < target_steps[0] ≤ target_steps[1], "
                 f"got arrived_steps={self.arrived_steps}, target_steps={self.target_steps}"
             )
         if self.noise_std < 0 or self.target_noise_std < 0:
-            raise ValueError(
+            raise ConfigError(
                 f"noise_std and target_noise_std must be ≥ 0, got {self.noise_std}, {self.target_noise_std}"
             )
         if not 0 <= self.route_target_prob <= 1:
-            raise ValueError(f"route_target_prob must be in [0, 1], got {self.route_target_prob}")
+            raise ConfigError(f"route_target_prob must be in [0, 1], got {self.route_target_prob}")
         if not 0 <= self.heading_aug_prob <= 1 or not 0 <= self.heading_aug_deg <= 180:
-            raise ValueError(
+            raise ConfigError(
                 f"need heading_aug_prob in [0, 1] and heading_aug_deg in [0, 180], got {self.heading_aug_prob}, "
                 f"{self.heading_aug_deg}"
             )
         if self.heading_aug_max_steps is not None and self.heading_aug_max_steps < 1:
-            raise ValueError(f"heading_aug_max_steps must be ≥ 1 or None, got {self.heading_aug_max_steps}")
+            raise ConfigError(f"heading_aug_max_steps must be ≥ 1 or None, got {self.heading_aug_max_steps}")
 
     def __post_init__(self) -> None:
         self.arrived_steps = tuple(self.arrived_steps)  # type: ignore[assignment]
@@ -196,8 +201,9 @@ class Track:
 
 @dataclass
 class Sample:
-    """One drawn sample (agent frame at t, step units). Shapes: coords (6, 2), waypoints (5, 2), obs_rows /
-    future_rows / obs_times / future_times (5,). `target_offset` = label steps from t to the target."""
+    """One drawn sample (agent frame at t, step units). Shapes (C = context, H = horizon): coords (C + 1, 2),
+    waypoints (H, 2), obs_rows / obs_times (C,), future_rows / future_times (H,). `target_offset` = label steps
+    from t to the target."""
 
     clip_id: str
     t: float
@@ -433,11 +439,11 @@ class SampleIndex:
     @classmethod
     def from_tracks(cls, tracks: list[Track], config: SampleConfig, info: dict | None = None) -> SampleIndex:
         wins = []
-        need = max(HORIZON, config.min_future())
+        need, c = max(config.horizon, config.min_future()), config.context
         for ti, tr in enumerate(tracks):
             hist_ok = np.isfinite(tr.history_xy).all(axis=1)
-            for j in range(CONTEXT - 1, len(tr) - need, config.stride):
-                if hist_ok[j - CONTEXT + 1 : j + 1].all():
+            for j in range(c - 1, len(tr) - need, config.stride):
+                if hist_ok[j - c + 1 : j + 1].all():
                     wins.append((ti, j))
         windows = np.asarray(wins, dtype=np.int64).reshape(-1, 2)
         return cls(tracks, windows, config, dict(info or {}))
@@ -460,12 +466,12 @@ def draw_sample(
     lo, hi = config.arrived_steps if arrived else config.target_steps
     hi = min(hi, len(tr) - 1 - j)
     k = int(rng.integers(lo, hi + 1))
-    s = tr.step_length
-    past = to_agent_frame(tr.history_xy[j - CONTEXT + 1 : j + 1], tr.history_xy[j], tr.history_heading[j]) / s
+    s, first, last = tr.step_length, j - config.context + 1, j + 1 + config.horizon
+    past = to_agent_frame(tr.history_xy[first : j + 1], tr.history_xy[j], tr.history_heading[j]) / s
     if noise and config.noise_std > 0:
-        past[:-1] += rng.normal(0.0, config.noise_std, size=(CONTEXT - 1, 2))
+        past[:-1] += rng.normal(0.0, config.noise_std, size=(config.context - 1, 2))
     target = to_agent_frame(tr.xy[j + k], tr.xy[j], tr.heading[j]) / s
-    future = to_agent_frame(tr.xy[j + 1 : j + 1 + HORIZON], tr.xy[j], tr.heading[j]) / s
+    future = to_agent_frame(tr.xy[j + 1 : last], tr.xy[j], tr.heading[j]) / s
     if augment and tr.route_xy is not None and rng.random() < config.route_target_prob:
         target = to_agent_frame(tr.route_xy[j + k], tr.xy[j], tr.heading[j]) / s
     near = config.heading_aug_max_steps is None or k <= config.heading_aug_max_steps
@@ -482,10 +488,10 @@ def draw_sample(
         waypoints=future.astype(np.float32),
         arrival=float(arrived),
         target_offset=k,
-        obs_rows=tr.rows[j - CONTEXT + 1 : j + 1].copy(),
-        future_rows=tr.rows[j + 1 : j + 1 + HORIZON].copy(),
-        obs_times=tr.t[j - CONTEXT + 1 : j + 1].copy(),
-        future_times=tr.t[j + 1 : j + 1 + HORIZON].copy(),
+        obs_rows=tr.rows[first : j + 1].copy(),
+        future_rows=tr.rows[j + 1 : last].copy(),
+        obs_times=tr.t[first : j + 1].copy(),
+        future_times=tr.t[j + 1 : last].copy(),
         step_length=s,
         flags=None if tr.flags is None else tr.flags[j].copy(),
     )

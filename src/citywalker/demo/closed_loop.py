@@ -23,16 +23,19 @@ POLICY_COST = 3.0
 
 
 def closed_loop_config(ctx: Context):
+    from citywalker.config import build
     from citywalker.deploy.closed_loop import ClosedLoopConfig
 
     c = ctx.plan.closed_loop
-    return ClosedLoopConfig(
+    robot = ClosedLoopConfig().robot
+    robot = replace(robot, cruise_speed_mps=c.cruise_speed_mps, sim=replace(robot.sim, seed=c.city_seed))
+    return build(
+        ClosedLoopConfig,
         episodes=c.episodes * len(c.scenarios),
         scenarios=tuple(c.scenarios),
         planners=("policy", "straight"),
         gps_noise=tuple(c.gps_sigma_m),
-        city_seed=c.city_seed,
-        step_length=c.step_length_m,
+        robot=robot,
         plan_hz=c.plan_hz,
     )
 
@@ -63,7 +66,6 @@ def run_trials(ctx: Context) -> dict[str, Any]:
     from citywalker.deploy.closed_loop import run_closed_loop
 
     cfg = closed_loop_config(ctx)
-    cfg.validate()
     root = ctx.layout.closed_loop
     ckpt = str(ctx.layout.checkpoint(FINE_TUNED))
     parts = shards(cfg, root)
@@ -95,8 +97,8 @@ def closed_loop_commands(ctx: Context) -> list[list[str]]:
         episodes=cfg.episodes,
         scenarios=cfg.scenarios,
         gps_noise=cfg.gps_noise,
-        city_seed=cfg.city_seed,
-        step_length=cfg.step_length,
+        city_seed=cfg.robot.sim.seed,
+        cruise_speed=cfg.robot.cruise_speed_mps,
         plan_hz=cfg.plan_hz,
         out=ctx.layout.closed_loop,
     )

@@ -16,7 +16,7 @@ from citywalker.demo.runner import Context, argv
 
 
 def _encode_chunk(item: tuple[str, str, list[str]]) -> dict[str, Any]:
-    from citywalker.dataset.features import cache_features
+    from citywalker.features import cache_features
 
     root, encoder, clips = item
     s = cache_features(root, encoder, clips=clips, progress=False)

@@ -77,6 +77,6 @@ def run_demo(
         import torch
 
         torch.set_num_threads(plan.threads)
-    ctx = Context(plan, layout, progress)
+    ctx = Context(plan, layout, progress, STAGES)
     run_stages(ctx, STAGES, only, redo)
     return layout.report

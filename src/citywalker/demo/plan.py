@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from citywalker.config import ConfigError, from_dict, save_config, to_dict
+from citywalker.provenance import diff_settings
 
 SCALES = ("tiny", "small", "medium", "large")
 
@@ -129,23 +130,19 @@ class TrainPlan:
         batch_size: samples per step.
         stride: label steps between training windows (1 = every window; targets are drawn anew each epoch).
         heading_aug_prob / heading_aug_deg: the samples' heading augmentation (target and future rotated
-            together, `SampleConfig`): without it the policy learned to ignore its target and drove straight past
-            every corner in closed loop. `finetune_heading_aug_deg` is the fine-tuning's largest rotation: with the
-            mid-level features and target noise, 25° and 45° left the policy driving on past right-hand corners.
-            `finetune_heading_aug_max_steps`: only fine-tuning draws whose target lies at most this many steps
-            ahead are rotated: 10, the runtime's sub-goal distances (≤ 10 m). Rotating far targets too taught the
-            policy to turn early towards a target past a corner (offline Detour MAOE 48.7° with every target,
-            36.9° with 20, 16.6° with 10 in the default run).
+            together, `SampleConfig`): without it the policy learns to ignore its target and drives straight past
+            corners in closed loop. `finetune_heading_aug_deg` is the fine-tuning's largest rotation (smaller ones
+            left it driving on past right-hand corners). `finetune_heading_aug_max_steps`: only fine-tuning draws
+            whose target lies at most this many steps ahead are rotated — the runtime's sub-goal distances —, since
+            rotating far targets too teaches the policy to turn early towards a target past a corner.
         finetune_target_noise_std: Gaussian noise on the fine-tuning targets (step units, `SampleConfig`), as a
             GPS error moves the robot's target: the policy learns its place on the walk from the images.
         route_target_prob: share of fine-tuning draws whose target lies on the run's route, not on its walked
             path (`SampleConfig`): the closed-loop robot heads for route waypoints, and only such samples show a
             swerve round a construction zone while the target stays on the route line.
-        encoder: the frozen image encoder. `efficientnet-lite0-mid` (block 10 on a 3 × 6 grid): a ridge
-            regression from one frame's features to the robot's sideways offset from its route reached R² 0.68 in
-            unseen cities with it, 0.49 with `efficientnet-lite0-grid3` (the last layer's left / centre / right
-            thirds), whose R² for the sideways move 5 s ahead was 0.56 against −0.3 for the globally pooled
-            `efficientnet-lite0`.
+        encoder: the frozen image encoder. `efficientnet-lite0-mid` (block 10 on a 3 × 6 grid) keeps where on
+            the walk the camera stands (mid-level edges: curb, walls), which a globally pooled last layer loses.
+        The measurements behind each choice: docs/demo.md, "Measured".
     """
 
     width: int = 128
@@ -176,7 +173,7 @@ class ClosedLoopPlan:
         episodes: episodes per scenario, for every method.
         gps_sigma_m: GPS noise levels (σ of the white noise, metres); 0 is a perfect GPS.
         city_seed: the closed-loop city (never seen in training).
-        step_length_m: the robot's metres per label step (its cruise speed, 1 m/s, × 1 s).
+        cruise_speed_mps: the robot's cruise speed; ÷ the policy's label rate = its step length.
         plan_hz: how often the policy re-plans (each plan encodes one frame).
     """
 
@@ -184,7 +181,7 @@ class ClosedLoopPlan:
     episodes: int = 3
     gps_sigma_m: tuple[float, ...] = (0.0, 2.5)
     city_seed: int = 777
-    step_length_m: float = 1.0
+    cruise_speed_mps: float = 1.0
     plan_hz: float = 2.0
 
 
@@ -206,17 +203,17 @@ class DemoPlan:
 
     def validate(self) -> None:
         if self.video.hours <= 0:
-            raise ValueError("video.hours must be > 0")
+            raise ConfigError("video.hours must be > 0")
         if self.expert.train_clips < 1 or self.expert.test_clips < 1:
-            raise ValueError("expert.train_clips and expert.test_clips must be ≥ 1")
+            raise ConfigError("expert.train_clips and expert.test_clips must be ≥ 1")
         if self.workers < 1:
-            raise ValueError("workers must be ≥ 1")
+            raise ConfigError("workers must be ≥ 1")
 
 
 def preset(scale: str) -> DemoPlan:
     """The plan of a named scale: tiny (CI, ≤ 3 min), small (default, ≤ 20 min on 2 CPU cores), medium, large (GPU)."""
     if scale not in SCALES:
-        raise ValueError(f"unknown scale {scale!r}; choose from {', '.join(SCALES)}")
+        raise ConfigError(f"unknown scale {scale!r}; choose from {', '.join(SCALES)}")
     if scale == "tiny":
         return DemoPlan(
             scale=scale,
@@ -344,7 +341,7 @@ def load_or_save_plan(layout: Layout, plan: DemoPlan) -> DemoPlan:
         except (OSError, yaml.YAMLError, ConfigError) as e:
             raise ConfigError(f"{layout.plan}: cannot read the saved plan ({e}); remove it or pick --out") from e
         if to_dict(old) != to_dict(plan):
-            diff = _diff(to_dict(old), to_dict(plan))
+            diff = diff_settings(to_dict(old), to_dict(plan))
             raise ConfigError(
                 f"{layout.root} holds a run of another plan ({'; '.join(diff[:4])}); "
                 "use another --out, or the same --scale/--hours as before"
@@ -353,14 +350,3 @@ def load_or_save_plan(layout: Layout, plan: DemoPlan) -> DemoPlan:
     layout.root.mkdir(parents=True, exist_ok=True)
     save_config(plan, layout.plan)
     return plan
-
-
-def _diff(a: dict, b: dict, prefix: str = "") -> list[str]:
-    out = []
-    for k in sorted(set(a) | set(b)):
-        va, vb = a.get(k), b.get(k)
-        if isinstance(va, dict) and isinstance(vb, dict):
-            out += _diff(va, vb, f"{prefix}{k}.")
-        elif va != vb:
-            out.append(f"{prefix}{k}: {va} → {vb}")
-    return out

@@ -17,6 +17,8 @@ from typing import Any
 from citywalker.demo.parallel import map_items
 from citywalker.demo.runner import Context, argv
 
+EXPERT_ROUTE_M = 75.0  # routes are 50–100 m
+
 
 def walk_fields(ctx: Context) -> dict[str, Any]:
     """The web-video recording's settings, named as `WalkJob` fields and `sim record-walks` options alike."""
@@ -49,7 +51,7 @@ def expert_splits(ctx: Context, test: bool) -> tuple[int, str]:
 
 
 def expert_job(ctx: Context, test: bool = False):
-    from citywalker.sim.planner import SCENARIOS
+    from citywalker.sim.planner import ROUTE_KINDS
     from citywalker.sim.recorder import ExpertJob
 
     e = ctx.plan.expert
@@ -59,7 +61,7 @@ def expert_job(ctx: Context, test: bool = False):
         clips=clips,
         seed=e.test_seed if test else e.seed,
         splits=splits,
-        scenarios=SCENARIOS if test else tuple(e.train_scenarios),
+        scenarios=ROUTE_KINDS if test else tuple(e.train_scenarios),
         push_every_s=0.0 if test else e.push_every_s,
         push_m=e.push_m,
         clearance_m=e.clearance_m,
@@ -114,9 +116,12 @@ def record(ctx: Context) -> dict[str, Any]:
     walks = walk_job(ctx)
     specs = walks.videos()
     todo = [s for s in specs if not _walk_done(walks.out, s["stem"])]
-    items: list[tuple[str, Any]] = [("expert", expert_job(ctx)), ("expert", expert_job(ctx, test=True))]
-    items += [("walk", (walks, s)) for s in todo]
-    results = map_items(_record_item, items, ctx.plan.workers, "record", "job", ctx.progress)
+    experts = [expert_job(ctx), expert_job(ctx, test=True)]
+    items: list[tuple[str, Any]] = [("expert", e) for e in experts] + [("walk", (walks, s)) for s in todo]
+    # the bar counts frames: a video's are known, an expert run's estimated from the routes' mean length (~75 m)
+    work = [e.clips * EXPERT_ROUTE_M / e.speed_mps * e.fps for e in experts]
+    work += [s["duration_s"] * walks.fps for s in todo]
+    results = map_items(_record_item, items, ctx.plan.workers, "record", "frame", ctx.progress, work)
     expert = _test_set(ctx, results[0]["failed"] + results[1]["failed"])
     kinds = [s["kind"] for s in specs]
     minutes = sum(s["duration_s"] for s in specs) / 60

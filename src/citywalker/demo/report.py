@@ -180,15 +180,13 @@ def _closed_loop_finding(summary: list[dict[str, Any]], label: str, levels: list
 
 def write_report(ctx: Context) -> dict[str, Any]:
     lay, plan = ctx.layout, ctx.plan
-    from citywalker.demo.pipeline import STAGES
-
     rows = []
-    for st in STAGES:
+    for st in ctx.stages:
         if st.name == "report":
             continue
         s = ctx.summary(st.name)
         rows.append(f"| {st.title} | {s['seconds']:.0f} s | {s.get('line', '')} |")
-    total = sum(ctx.summary(st.name)["seconds"] for st in STAGES if st.name != "report")
+    total = sum(ctx.summary(st.name)["seconds"] for st in ctx.stages if st.name != "report")
     rec = ctx.summary("record")
     lines = [
         "# CityWalker in miniature: demo report",
@@ -238,7 +236,7 @@ def write_report(ctx: Context) -> dict[str, Any]:
         "",
         "```bash",
     ]
-    for st in STAGES:
+    for st in ctx.stages:
         if st.name == "report":
             continue
         lines.append(f"# {st.title}")

@@ -15,21 +15,25 @@ import shlex
 import shutil
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from citywalker.atomic import atomic_write_json
+from citywalker.config import ConfigError
 from citywalker.demo.plan import DemoPlan, Layout
+from citywalker.errors import CitywalkerError
 
 
 @dataclass
 class Context:
-    """What every stage sees: the plan, where things go, and whether to draw progress bars."""
+    """What every stage sees: the plan, where things go, whether to draw progress bars, and the run's stages (in
+    order, for a stage that reports on the others)."""
 
     plan: DemoPlan
     layout: Layout
     progress: bool = True
+    stages: list[Stage] = field(default_factory=list)
 
     def summary(self, stage: str) -> dict[str, Any]:
         """The summary a finished stage wrote (an earlier stage's numbers, for the report)."""
@@ -37,7 +41,7 @@ class Context:
         try:
             return json.loads(p.read_text())
         except (OSError, json.JSONDecodeError) as e:
-            raise RuntimeError(f"{p}: stage {stage!r} has not finished ({e}); run `citywalker demo` first") from e
+            raise CitywalkerError(f"{p}: stage {stage!r} has not finished ({e}); run `citywalker demo` first") from e
 
 
 @dataclass(frozen=True)
@@ -92,7 +96,7 @@ def run_stages(
     names = [s.name for s in stages]
     for n in (only or []) + (redo or []):
         if n not in names:
-            raise ValueError(f"unknown stage {n!r}; stages: {', '.join(names)}")
+            raise ConfigError(f"unknown stage {n!r}; stages: {', '.join(names)}")
     out = []
     for i, stage in enumerate(stages, 1):
         if only and stage.name not in only:

@@ -36,10 +36,10 @@ def _trainer(ctx: Context, epochs: int):
 
 
 def pretrain_config(ctx: Context):
-    from citywalker.dataset.datamodule import DataConfig
     from citywalker.models.checkpoint import EncoderConfig
     from citywalker.models.citywalker import ModelConfig
     from citywalker.training.config import TrainConfig
+    from citywalker.training.data import DataConfig
     from citywalker.training.module import OptimConfig
 
     t = ctx.plan.train
@@ -60,7 +60,7 @@ def pretrain_config(ctx: Context):
 
 def finetune_file(ctx: Context) -> dict[str, Any]:
     """The fine-tuning config file: data, loss, optimiser, trainer (model and encoder come from the checkpoint)."""
-    from citywalker.dataset.datamodule import DataConfig
+    from citywalker.training.data import DataConfig
     from citywalker.training.losses import LossConfig
     from citywalker.training.module import OptimConfig
 

@@ -1,9 +1,10 @@
 """The closed-loop benchmark: the runtime drives the simulated robot along seeded 50–100 m routes.
 
-Episode i of a run uses scenario `scenarios[i % len(scenarios)]` and seed `seed + i`, so every planner and GPS
+Episode i of a run uses route kind `scenarios[i % len(scenarios)]` and seed `seed + i`, so every planner and GPS
 noise level sees the same routes, pedestrians and GPS noise draws. Groups follow the paper's real-world table
-(forward, left turn, right turn) and the critical scenarios (crossing, crowd, detour). Planners: `policy` (the
-checkpoint through `Navigator`) and `straight` (walks straight at the sub-goal: the baseline).
+(forward, left turn, right turn) and the critical scenarios (crossing, crowd, detour). Planners come from the
+registry (`citywalker.deploy.navigator.PLANNERS`): `policy` (the checkpoint through `Navigator`) and `straight`
+(walks straight at the sub-goal: the baseline).
 
 Per episode: outcome (the simulator's: success within 5 m of the goal, collision, off_walkable, timeout; plus
 `stopped_short` when the robot believed it had arrived but was not within 5 m), collisions, red-light
@@ -11,11 +12,15 @@ crossings, time, path length / route length. Per group: success rate, collision 
 mean time to goal and mean path-length ratio (both over successful episodes).
 
 Outputs in `out_dir`: `episodes.jsonl` (one record per finished episode, so an interrupted run resumes where it
-stopped), `closed_loop.json` (config + summary), `closed_loop.md` (table), `closed_loop.png` (top-down plot).
+stopped), `closed_loop.json` (config + summary), `closed_loop.md` (table), `closed_loop.png` (top-down plot), and
+what produced them (`citywalker.provenance`): `identity.json` (the settings that change an episode) and
+`planner-<name>.json` (each planner, with its checkpoint's content digest). A re-run whose settings or checkpoint
+differ refuses to add to the folder, so one report never mixes two models' episodes.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from dataclasses import dataclass, field
@@ -25,46 +30,48 @@ from typing import Any
 import numpy as np
 
 from citywalker.atomic import atomic_path, atomic_write_json, atomic_write_text
-from citywalker.config import to_dict
+from citywalker.config import ConfigError, to_dict
 from citywalker.deploy.controller import Controller, ControllerConfig
 from citywalker.deploy.fusion import build_estimator
-from citywalker.deploy.robot import SimRobot
+from citywalker.deploy.navigator import PLANNERS, build_planner
+from citywalker.deploy.robot import SimRobot, SimRobotConfig
 from citywalker.deploy.route import Route, RouteTracker
+from citywalker.provenance import Identity, claim, file_digest
+from citywalker.sim.config import SimConfig
+from citywalker.sim.planner import ROUTE_KINDS
 
-SCENARIOS = ("forward", "left", "right", "crossing", "crowd", "detour")
-PLANNERS = ("policy", "straight")
+
+def _closed_loop_sim() -> SimConfig:
+    """The closed loop's default city: a phone-like compass (5°) and wheel odometry that drifts 2 %."""
+    return SimConfig(compass_sigma_deg=5.0, odometry_drift=0.02)
+
+
+def _closed_loop_robot() -> SimRobotConfig:
+    return SimRobotConfig(sim=_closed_loop_sim())
 
 
 @dataclass
 class ClosedLoopConfig:
     """Attributes:
-    episodes: episodes per planner and GPS noise level (scenarios taken in turn).
-    scenarios: scenario names, in the order episodes cycle through them.
-    planners: `policy` and / or `straight`.
-    gps_noise: per-axis σ (m) of the GPS white noise for each level; the drifting bias gets 0.8 σ (the
-        simulator's default ratio 2.5 : 2.0); 0 = perfect GPS.
+    episodes: episodes per planner and GPS noise level (route kinds taken in turn).
+    scenarios: route kinds (`citywalker.sim.planner.ROUTE_KINDS`), in the order episodes cycle through them.
+    planners: registered planner names (`citywalker.deploy.navigator.PLANNERS`: `policy`, `straight`, …).
+    gps_noise: GPS noise levels: per-axis σ (m) of the white noise; each level scales the robot's GPS model
+        (`robot.sim.gps`: white σ and drifting-bias σ) to this σ, keeping their ratio; 0 = perfect GPS.
     position_source: `gps`, `odometry` or `fused` (Kalman filter of both).
     start_known: odometry / fused start at the route's first waypoint (the robot is placed there), not the
         first GPS fix.
-    seed: first episode seed; the city is the simulator's `city_seed`.
-    city_seed: `SimConfig.seed`.
-    pedestrians: pedestrians in the city.
-    max_time: seconds per episode before a timeout (0 = the simulator's rule: 30 s + route / 0.4 m/s).
-    step_length: metres per label step of the robot (its cruise speed × 1 s).
-    plan_hz: how often the policy re-plans (0 = every control step; the simulator steps at `control_hz`).
-    control_hz: simulator control rate.
-    max_v: m/s, controller speed limit.
-    max_omega: rad/s, controller turn-rate limit.
-    compass_noise_deg: σ of the simulated compass.
-    odometry_drift: relative noise of the simulated odometry.
+    seed: first episode seed; the city is `robot.sim.seed`.
+    robot: the simulated robot — cruise speed (with a policy's label rate, its step length), speed limits — and
+        its city, crowd and sensors (`robot.sim`: seed, pedestrians, control rate, time limit, compass, odometry).
+    plan_hz: how often the policy re-plans (0 = every control step; the simulator steps at `robot.sim.control_hz`).
     plot_episodes: how many episodes (per planner, first noise level) go into the plot.
     subgoal_arrival_m: metres; a predicted arrival moves the policy on from a sub-goal before the last only this
         close to it (`RouteTracker.subgoal_arrival_radius`). The baseline has no arrival prediction and moves on
         at 1.5 m either way.
     goal_arrival_m: metres; a predicted arrival ends the route only this close to the goal by the robot's own
-        estimate (`RouteTracker.arrival_radius`). Well below the simulator's 5 m success radius, leaving room
-        for the position error: with 4 m and GPS σ 2.5 m the policy stopped 5.1–5.6 m from the goal
-        (`stopped_short`); the success check is unchanged.
+        estimate (`RouteTracker.arrival_radius`); kept well below the simulator's 5 m success radius, to leave room
+        for the position error (docs/deployment.md).
     route_simplify_m: metres; the route's waypoints that lie this close to the line through their neighbours
         are dropped (`Route.simplified`; 0 keeps all). The simulator puts one every 10 m.
     target_lookahead_m: metres; both planners head for the point this far ahead along the leg to the sub-goal
@@ -72,22 +79,14 @@ class ClosedLoopConfig:
     """
 
     episodes: int = 12
-    scenarios: tuple[str, ...] = SCENARIOS
-    planners: tuple[str, ...] = PLANNERS
+    scenarios: tuple[str, ...] = ROUTE_KINDS
+    planners: tuple[str, ...] = ("policy", "straight")
     gps_noise: tuple[float, ...] = (2.5,)
     position_source: str = "fused"
     start_known: bool = True
     seed: int = 0
-    city_seed: int = 0
-    pedestrians: int = 80
-    max_time: float = 0.0
-    step_length: float = 1.0
+    robot: SimRobotConfig = field(default_factory=_closed_loop_robot)
     plan_hz: float = 0.0
-    control_hz: float = 5.0
-    max_v: float = 1.0
-    max_omega: float = 1.0
-    compass_noise_deg: float = 5.0
-    odometry_drift: float = 0.02
     plot_episodes: int = 4
     subgoal_arrival_m: float = 2.5
     goal_arrival_m: float = 2.5
@@ -96,21 +95,33 @@ class ClosedLoopConfig:
 
     def validate(self) -> None:
         if self.episodes < 1:
-            raise ValueError("episodes must be ≥ 1")
-        bad = [s for s in self.scenarios if s not in SCENARIOS]
+            raise ConfigError("episodes must be ≥ 1")
+        bad = [s for s in self.scenarios if s not in ROUTE_KINDS]
         if bad or not self.scenarios:
-            raise ValueError(f"unknown scenario(s) {bad}; choose from {list(SCENARIOS)}")
-        bad = [p for p in self.planners if p not in PLANNERS]
+            raise ConfigError(f"unknown route kind(s) {bad}; choose from {list(ROUTE_KINDS)}")
+        known = PLANNERS.names()
+        bad = [p for p in self.planners if p not in known]
         if bad or not self.planners:
-            raise ValueError(f"unknown planner(s) {bad}; choose from {list(PLANNERS)}")
+            raise ConfigError(f"unknown planner(s) {bad}; choose from {known}")
         if any(s < 0 for s in self.gps_noise) or not self.gps_noise:
-            raise ValueError("gps_noise levels must be ≥ 0")
+            raise ConfigError("gps_noise levels must be ≥ 0")
         if self.position_source not in ("gps", "odometry", "fused"):
-            raise ValueError("position_source must be gps, odometry or fused")
-        if self.step_length <= 0 or self.max_v <= 0 or self.max_omega <= 0 or self.control_hz <= 0:
-            raise ValueError("step_length, max_v, max_omega and control_hz must be > 0")
+            raise ConfigError("position_source must be gps, odometry or fused")
         if self.route_simplify_m < 0 or self.target_lookahead_m < 0:
-            raise ValueError("route_simplify_m and target_lookahead_m must be ≥ 0")
+            raise ConfigError("route_simplify_m and target_lookahead_m must be ≥ 0")
+
+    def robot_at(self, gps_noise: float) -> SimRobotConfig:
+        """The robot with its GPS model scaled to white-noise σ = `gps_noise` (bias σ in the same ratio)."""
+        gps = self.robot.sim.gps
+        ratio = gps.bias_sigma_m / gps.sigma_m if gps.sigma_m > 0 else 0.0
+        scaled = dataclasses.replace(gps, sigma_m=gps_noise, bias_sigma_m=ratio * gps_noise)
+        return dataclasses.replace(self.robot, sim=dataclasses.replace(self.robot.sim, gps=scaled))
+
+    def episode_settings(self) -> dict[str, Any]:
+        """What changes an episode's outcome besides its planner: the run's identity (`citywalker.provenance`)."""
+        keep = ("position_source", "start_known", "robot", "plan_hz", "subgoal_arrival_m", "goal_arrival_m")
+        keep += ("route_simplify_m", "target_lookahead_m")
+        return {k: to_dict(getattr(self, k)) for k in keep}
 
 
 @dataclass
@@ -142,21 +153,9 @@ class EpisodeResult:
         return (self.planner, float(self.gps_noise), self.scenario, int(self.seed))
 
 
-def sim_config(cfg: ClosedLoopConfig, gps_noise: float):
-    from citywalker.sim import GpsConfig, SimConfig
-
-    return SimConfig(
-        seed=cfg.city_seed,
-        gps=GpsConfig(sigma_m=gps_noise, bias_sigma_m=0.8 * gps_noise),
-        pedestrians=cfg.pedestrians,
-        control_hz=cfg.control_hz,
-        timeout_s=cfg.max_time,
-        compass_sigma_deg=cfg.compass_noise_deg,
-        odometry_drift=cfg.odometry_drift,
-    )
-
-
-def run_episode(robot: SimRobot, planner, cfg: ClosedLoopConfig, name: str, noise: float, scenario: str, seed: int):
+def run_episode(
+    robot: SimRobot, planner, cfg: ClosedLoopConfig, name: str, noise: float, scenario: str, seed: int
+) -> EpisodeResult:
     """Drive one episode to its end; returns an `EpisodeResult`."""
     from citywalker.deploy.runtime import Runtime
 
@@ -174,9 +173,9 @@ def run_episode(robot: SimRobot, planner, cfg: ClosedLoopConfig, name: str, nois
     kwargs = {"start": tuple(route.local[0])} if cfg.start_known and cfg.position_source != "gps" else {}
     estimator = build_estimator(cfg.position_source, robot.geo, **kwargs)
     planner.reset()
-    controller = Controller(
-        ControllerConfig(max_v=cfg.max_v, max_omega=cfg.max_omega, lookahead=min(1.0, cfg.step_length))
-    )
+    step_length = getattr(planner, "step_length", cfg.robot.cruise_speed_mps)
+    r = cfg.robot
+    controller = Controller(ControllerConfig(max_v=r.max_v, max_omega=r.max_omega, lookahead=min(1.0, step_length)))
     runtime = Runtime(robot, planner, estimator, tracker, controller, plan_hz=cfg.plan_hz or None)
     estimate, steps = [], 0
     while not robot.done and not tracker.done:
@@ -212,10 +211,11 @@ def run_episode(robot: SimRobot, planner, cfg: ClosedLoopConfig, name: str, nois
 def summarise(results: list[EpisodeResult]) -> list[dict[str, Any]]:
     """One row per (planner, GPS noise, group); groups: each scenario and `all`."""
     rows = []
-    keys = sorted({(r.planner, r.gps_noise) for r in results}, key=lambda k: (PLANNERS.index(k[0]), k[1]))
+    order = list(dict.fromkeys(r.planner for r in results))
+    keys = sorted({(r.planner, r.gps_noise) for r in results}, key=lambda k: (order.index(k[0]), k[1]))
     for planner, noise in keys:
         mine = [r for r in results if r.planner == planner and r.gps_noise == noise]
-        groups = [s for s in SCENARIOS if any(r.scenario == s for r in mine)] + ["all"]
+        groups = [s for s in ROUTE_KINDS if any(r.scenario == s for r in mine)] + ["all"]
         for g in groups:
             rs = [r for r in mine if g in ("all", r.scenario)]
             ok = [r for r in rs if r.outcome == "success"]
@@ -311,19 +311,19 @@ def run_closed_loop(cfg: ClosedLoopConfig, checkpoint: str | Path | None, out_di
     Returns the summary rows."""
     from tqdm import tqdm
 
-    from citywalker.deploy.navigator import Navigator, StraightPlanner
-
     cfg.validate()
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     if "policy" in cfg.planners and checkpoint is None:
-        raise ValueError("the policy planner needs a checkpoint (or run only the straight baseline)")
+        raise ConfigError("the policy planner needs a checkpoint (or run only the straight baseline)")
+    hint = "use another --out (or delete it) to run these settings"
+    out.mkdir(parents=True, exist_ok=True)
+    claim(out / "identity.json", Identity("closed-loop run", cfg.episode_settings()), hint)
     planners: dict[str, Any] = {}
     for name in cfg.planners:
-        if name == "policy":
-            planners[name] = Navigator.from_checkpoint(checkpoint, step_length=cfg.step_length)
-        else:
-            planners[name] = StraightPlanner(cfg.step_length)
+        options = {"checkpoint": str(checkpoint)} if name == "policy" else {}
+        inputs = {"checkpoint": file_digest(checkpoint)} if name == "policy" else {}
+        claim(out / f"planner-{name}.json", Identity(f"{name} planner", {"name": name}, inputs), hint)
+        planners[name] = build_planner(name, options, cfg.robot)
     jobs = [
         (noise, name, cfg.scenarios[i % len(cfg.scenarios)], cfg.seed + i)
         for noise in cfg.gps_noise
@@ -340,7 +340,7 @@ def run_closed_loop(cfg: ClosedLoopConfig, checkpoint: str | Path | None, out_di
             mine = [j for j in todo if j[0] == noise]
             if not mine:
                 continue
-            robot = SimRobot.create(sim_config(cfg, noise))
+            robot = SimRobot.create(cfg.robot_at(noise))
             world = robot.env.world
             try:
                 for _, name, scenario, seed in mine:
@@ -359,14 +359,15 @@ def run_closed_loop(cfg: ClosedLoopConfig, checkpoint: str | Path | None, out_di
     atomic_write_json(out / "closed_loop.json", report)
     note = (
         f"Closed loop: {cfg.episodes} episodes per planner and GPS level, position from `{cfg.position_source}`, "
-        f"{cfg.pedestrians} pedestrians, city seed {cfg.city_seed}. Time to goal and path/route over successes.\n\n"
+        f"{cfg.robot.sim.pedestrians} pedestrians, city seed {cfg.robot.sim.seed}. Time to goal and path/route over "
+        "successes.\n\n"
     )
     atomic_write_text(out / "closed_loop.md", note + markdown_table(rows))
     if cfg.plot_episodes > 0:
         if world is None:
             from citywalker.sim.world import World
 
-            world = World.generate(sim_config(cfg, cfg.gps_noise[0]).city, cfg.city_seed)
+            world = World.generate(cfg.robot.sim.city, cfg.robot.sim.seed)
         first = [r for r in results if r.gps_noise == cfg.gps_noise[0]]
         picked = [r for name in cfg.planners for r in [x for x in first if x.planner == name][: cfg.plot_episodes]]
         plot_episodes(world, picked, out / "closed_loop.png")

@@ -1,9 +1,10 @@
 """Waypoints → velocity command (v, ω): look-ahead pure pursuit with limits, a watchdog and a stop on arrival.
 
-Input waypoints are metres in the agent frame (x = right, y = forward), spaced one label step (1 / label rate
-seconds) apart. The heading error to the look-ahead waypoint is `atan2(x, y)` — measured from forward, positive
-to the right — so a waypoint behind the robot gives an error near ±180° and the robot turns towards the correct
-side (the ViNT controller's `arctan(dy / dx)` folds "behind" onto "ahead" and turns the wrong way).
+Input waypoints are metres in the agent frame (x = right, y = forward), spaced `dt` seconds apart — one label
+step of the policy that made them (`Plan.dt`, from its checkpoint's label rate). The heading error to the
+look-ahead waypoint is `atan2(x, y)` — measured from forward, positive to the right — so a waypoint behind the
+robot gives an error near ±180° and the robot turns towards the correct side (the ViNT controller's
+`arctan(dy / dx)` folds "behind" onto "ahead" and turns the wrong way).
 
 Output ω follows the robot convention: positive = turn left (counter-clockwise seen from above), i.e. the
 *opposite* sign of the agent-frame angle. v is never negative (no reversing on a sidewalk).
@@ -23,7 +24,6 @@ class ControllerConfig:
     max_v: m/s, forward speed limit.
     max_omega: rad/s, turn-rate limit (both directions).
     lookahead: metres; the controller steers at the first waypoint at least this far away (else the last).
-    waypoint_dt: seconds between consecutive predicted waypoints (1 / the model's label rate).
     turn_in_place: radians; above this heading error the robot stops and turns on the spot.
     turn_gain: rad/s of ω per radian of heading error when turning on the spot.
     frame_timeout: seconds; a plan made from a frame older than this commands zero velocity.
@@ -34,14 +34,13 @@ class ControllerConfig:
     max_v: float = 1.0
     max_omega: float = 1.0
     lookahead: float = 1.0
-    waypoint_dt: float = 1.0
     turn_in_place: float = math.radians(60.0)
     turn_gain: float = 1.5
     frame_timeout: float = 1.0
     position_timeout: float = 3.0
 
     def __post_init__(self) -> None:
-        for name in ("max_v", "max_omega", "waypoint_dt", "turn_gain", "frame_timeout", "position_timeout"):
+        for name in ("max_v", "max_omega", "turn_gain", "frame_timeout", "position_timeout"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"ControllerConfig.{name} must be positive, got {getattr(self, name)}")
         if self.lookahead < 0 or not (0 < self.turn_in_place <= math.pi):
@@ -76,8 +75,10 @@ class Controller:
         k = int(far[0]) if len(far) else len(waypoints) - 1
         return k, waypoints[k]
 
-    def track(self, waypoints: np.ndarray) -> Command:
-        """(K, 2) agent-frame metres (x right, y forward), waypoint k reached after (k + 1) · waypoint_dt s."""
+    def track(self, waypoints: np.ndarray, dt: float) -> Command:
+        """(K, 2) agent-frame metres (x right, y forward), waypoint k reached after (k + 1) · dt seconds."""
+        if not dt > 0:
+            raise ValueError(f"Controller: waypoint spacing dt must be positive seconds, got {dt}")
         wp = np.asarray(waypoints, dtype=np.float64)
         if wp.ndim != 2 or wp.shape[1] != 2 or len(wp) == 0:
             raise ValueError(f"Controller: waypoints must be (K, 2) metres, got shape {wp.shape}")
@@ -93,7 +94,7 @@ class Controller:
         if abs(alpha) > c.turn_in_place:
             omega = -math.copysign(min(c.max_omega, c.turn_gain * abs(alpha)), alpha)
             return Command(0.0, omega, "ok", target)
-        v = min(c.max_v, d / ((k + 1) * c.waypoint_dt)) * math.cos(alpha)
+        v = min(c.max_v, d / ((k + 1) * dt)) * math.cos(alpha)
         omega = -2.0 * v * math.sin(alpha) / d  # pure pursuit: curvature 2 sin(α) / d, left positive
         if abs(omega) > c.max_omega:  # keep the curvature, slow down
             scale = c.max_omega / abs(omega)
@@ -107,11 +108,12 @@ class Controller:
         frame_time: float | None,
         position_time: float | None,
         arrived: bool = False,
+        dt: float | None = None,
     ) -> Command:
         """The full decision: stop on arrival, watchdog on stale inputs (seconds on one clock), else track.
 
         `frame_time` is the time of the frame the waypoints were predicted from; `position_time` that of the
-        newest position measurement."""
+        newest position measurement; `dt` the waypoints' spacing in seconds (`Plan.dt`)."""
         if arrived:
             return Command(0.0, 0.0, "arrived")
         if frame_time is None or now - frame_time > self.config.frame_timeout:
@@ -120,4 +122,6 @@ class Controller:
             return Command(0.0, 0.0, "stale_position")
         if waypoints is None:
             return Command(0.0, 0.0, "no_plan")
-        return self.track(waypoints)
+        if dt is None:
+            raise ValueError("Controller.command: waypoints need their spacing dt (seconds; Plan.dt)")
+        return self.track(waypoints, dt)

@@ -32,6 +32,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+from citywalker.errors import CitywalkerError
+
 STATIC = Path(__file__).with_name("static")
 
 # The reference project's GPS CSV order (REFERENCE.md §4: `timestamp, lat, lon, accuracy, altitude, …`), then ours.
@@ -51,7 +53,7 @@ CSV_COLUMNS = (
 MAX_MESSAGE_BYTES = 4096
 
 
-class FixError(ValueError):
+class FixError(CitywalkerError, ValueError):
     """A fix that is refused; the message says which field and why."""
 
 

@@ -1,18 +1,23 @@
 """The runtime policy: from (camera frame, pose, current sub-goal) to metric waypoints and an arrival probability.
 
 `Navigator` wraps a loaded `Policy`. Each call encodes only the newest frame and keeps a time-stamped cache of
-encoded frames and of positions covering the model's context (5 observations at the label rate, 1 Hz by default:
-t−4 s … t). For each context slot it takes the cached frame nearest in time and the position interpolated at that
-time (before enough history exists, the oldest entry stands in — the robot "was standing still"). Positions and
-the target are expressed in the current agent frame (x right, y forward) and divided by the robot's own step
-length (metres it covers per label step) — the model's step units — and the predicted waypoints are multiplied
-back, so they come out in metres.
+encoded frames and of positions covering the model's context (its checkpoint's `PolicySpec`: 5 observations at
+the label rate, 1 Hz for the paper's model: t−4 s … t). For each context slot it takes the cached frame nearest in
+time and the position interpolated at that time (before enough history exists, the oldest entry stands in — the
+robot "was standing still"). Positions and the target are expressed in the current agent frame (x right,
+y forward) and divided by the robot's own step length — metres it covers per label step, its cruise speed ÷ the
+label rate unless given — the model's step units; the predicted waypoints are multiplied back, so they come out
+in metres, spaced `Plan.dt` = one label period apart. Targets farther than the farthest the policy was trained
+with (`spec.target_steps[1]`) are pulled in along their direction.
 
 Inputs are checked every call: frame shape / dtype / range, finite poses, time order, and the age of the pose
 relative to the frame; bad input raises `NavigatorInputError` (stale pose: `StaleInputError`) instead of
 producing silent garbage.
 
 `StraightPlanner` has the same interface and walks straight at the sub-goal: the closed-loop baseline.
+
+Planners are registered by name (`PLANNERS`: `policy`, `straight`; other packages add theirs through the entry
+point group `citywalker.planners`) and built for a robot: `build_planner("policy", {"checkpoint": PATH}, robot)`.
 """
 
 from __future__ import annotations
@@ -27,11 +32,14 @@ import numpy as np
 import torch
 
 from citywalker.deploy.fusion import Pose
+from citywalker.deploy.robot import RobotConfig
+from citywalker.errors import CitywalkerError
 from citywalker.geometry import from_agent_frame, to_agent_frame
-from citywalker.models.citywalker import CONTEXT, HORIZON
+from citywalker.registry import Registry
+from citywalker.spec import HORIZON
 
 
-class NavigatorInputError(ValueError):
+class NavigatorInputError(CitywalkerError, ValueError):
     """Input the navigator refuses (wrong shape, NaN, time going backwards)."""
 
 
@@ -46,14 +54,16 @@ class Plan:
     Attributes:
         t: seconds, the frame time it was made for.
         pose: the pose it was made from (its agent frame is the waypoints' frame).
-        waypoints: (5, 2) metres in the agent frame at `pose` (x right, y forward), one label step apart.
+        waypoints: (H, 2) metres in the agent frame at `pose` (x right, y forward), one label step apart.
         arrival_prob: probability that the sub-goal is reached, or None when the planner has no arrival head.
+        dt: seconds between consecutive waypoints (the policy's label period).
     """
 
     t: float
     pose: Pose
     waypoints: np.ndarray
     arrival_prob: float | None
+    dt: float
 
     def world(self) -> np.ndarray:
         """(5, 2) waypoints in local metres (east, north)."""
@@ -109,55 +119,44 @@ class _TimeOrder:
         self.last = t
 
 
-def trained_label_rate(training: dict | None) -> float | None:
-    """The `label_rate_hz` recorded anywhere in a checkpoint's training config (None when absent or unset)."""
-    if isinstance(training, dict):
-        for k, v in training.items():
-            found = v if k == "label_rate_hz" and isinstance(v, int | float) else trained_label_rate(v)
-            if found:
-                return float(found)
-    return None
-
-
 class Navigator:
     """The CityWalker policy at run time (see the module docstring).
 
     Args:
-        policy: a loaded `citywalker.models.policy.Policy` (`.encoder`, `.predict_features`).
-        step_length: metres the robot covers per label step (its speed × 1 / rate_hz).
-        rate_hz: the model's label rate (context and predictions are spaced 1 / rate_hz s).
+        policy: a loaded `citywalker.models.policy.Policy` (`.encoder`, `.predict_features`, `.spec`).
+        step_length: metres the robot covers per label step (`RobotConfig.step_length(policy.spec)`).
         max_pose_age: seconds a pose may lag the frame (phone GPS: one fix a second, some dropped).
-        max_target_steps: targets farther than this (step units) are pulled in along their direction — training
-            targets lie at most 50 steps ahead; None keeps them as they are.
     """
 
-    def __init__(
-        self,
-        policy,
-        step_length: float,
-        rate_hz: float = 1.0,
-        max_pose_age: float = 3.0,
-        max_target_steps: float | None = 50.0,
-    ):
-        if not step_length > 0 or not rate_hz > 0:
-            raise ValueError(f"step_length and rate_hz must be positive, got {step_length}, {rate_hz}")
+    def __init__(self, policy, step_length: float, max_pose_age: float = 3.0):
+        if not step_length > 0:
+            raise ValueError(f"step_length must be positive metres, got {step_length}")
+        spec = policy.spec
         self.policy = policy
         self.step_length = float(step_length)
-        self.rate_hz = float(rate_hz)
+        self.rate_hz = float(spec.label_rate_hz)
+        self.context, self.horizon = spec.context, spec.horizon
+        self.max_target_steps = float(spec.max_target_steps)
         self.max_pose_age = float(max_pose_age)
-        self.max_target_steps = max_target_steps
-        self.span = (CONTEXT - 1) / self.rate_hz
+        self.span = (self.context - 1) / self.rate_hz
         self.reset()
 
     @classmethod
-    def from_checkpoint(cls, path: str | Path, step_length: float, device: str = "cpu", **kwargs) -> Navigator:
-        """Load a policy; the label rate comes from the checkpoint's training config when it records one."""
+    def from_checkpoint(
+        cls,
+        path: str | Path,
+        robot: RobotConfig,
+        step_length: float | None = None,
+        device: str = "cpu",
+        max_pose_age: float = 3.0,
+    ) -> Navigator:
+        """Load a policy for `robot`: the label rate, context and target range come from the checkpoint, the step
+        length is `step_length` or the robot's cruise speed ÷ the label rate."""
         from citywalker.models.policy import load_policy
 
         policy = load_policy(path, device=device)
-        if "rate_hz" not in kwargs:
-            kwargs["rate_hz"] = trained_label_rate(policy.config.training) or 1.0
-        return cls(policy, step_length, **kwargs)
+        step = step_length if step_length is not None else robot.step_length(policy.spec)
+        return cls(policy, step, max_pose_age)
 
     def reset(self) -> None:
         """Forget the history (a new route or a relocated robot)."""
@@ -177,8 +176,8 @@ class Navigator:
             buf.popleft()
 
     def slot_times(self, t: float) -> np.ndarray:
-        """(5,) the context times t−4/rate … t."""
-        return t - np.arange(CONTEXT - 1, -1, -1) / self.rate_hz
+        """(C,) the context times t−(C−1)/rate … t."""
+        return t - np.arange(self.context - 1, -1, -1) / self.rate_hz
 
     def _slot_features(self, times: np.ndarray) -> torch.Tensor:
         ft = np.array([ti for ti, _ in self.features])
@@ -191,14 +190,13 @@ class Navigator:
         return np.stack([np.interp(times, pt, pxy[:, 0]), np.interp(times, pt, pxy[:, 1])], axis=1)
 
     def coords(self, t: float, pose: Pose, goal: np.ndarray) -> np.ndarray:
-        """(6, 2) model input: positions at the slot times and the target, agent frame at `pose`, step units."""
+        """(C + 1, 2) model input: positions at the slot times and the target, agent frame at `pose`, step units."""
         past = self._slot_positions(self.slot_times(t))
         past[-1] = pose.xy
         pts = to_agent_frame(np.vstack([past, goal[None]]), pose.xy, pose.heading) / self.step_length
-        if self.max_target_steps is not None:
-            r = float(np.linalg.norm(pts[-1]))
-            if r > self.max_target_steps:
-                pts[-1] *= self.max_target_steps / r
+        r = float(np.linalg.norm(pts[-1]))
+        if r > self.max_target_steps:
+            pts[-1] *= self.max_target_steps / r
         return pts
 
     @torch.no_grad()
@@ -221,14 +219,17 @@ class Navigator:
         coords = torch.as_tensor(self.coords(t, pose, g), dtype=torch.float32).unsqueeze(0)
         wp, logit = self.policy.predict_features(obs, coords)
         waypoints = wp[0].double().cpu().numpy() * self.step_length
-        return Plan(t, pose, waypoints, float(torch.sigmoid(logit[0, 0])))
+        return Plan(t, pose, waypoints, float(torch.sigmoid(logit[0, 0])), 1.0 / self.rate_hz)
 
 
 class StraightPlanner:
-    """Baseline: waypoints on the straight line to the sub-goal, one step length apart; no arrival head."""
+    """Baseline: `horizon` waypoints on the straight line to the sub-goal, `step_length` metres and `dt` seconds
+    apart (the robot's cruise speed); no arrival head."""
 
-    def __init__(self, step_length: float, max_pose_age: float = 3.0):
-        self.step_length = float(step_length)
+    def __init__(self, step_length: float, dt: float = 1.0, horizon: int = HORIZON, max_pose_age: float = 3.0):
+        if not step_length > 0 or not dt > 0:
+            raise ValueError(f"step_length and dt must be positive, got {step_length}, {dt}")
+        self.step_length, self.dt, self.horizon = float(step_length), float(dt), int(horizon)
         self.max_pose_age = max_pose_age
         self.reset()
 
@@ -242,6 +243,61 @@ class StraightPlanner:
         self._frames.commit(t)
         rel = to_agent_frame(g, pose.xy, pose.heading)
         d = float(np.linalg.norm(rel))
-        steps = np.minimum(np.arange(1, HORIZON + 1) * self.step_length, d)
+        steps = np.minimum(np.arange(1, self.horizon + 1) * self.step_length, d)
         unit = rel / d if d > 1e-9 else np.array([0.0, 1.0])
-        return Plan(t, pose, steps[:, None] * unit[None], None)
+        return Plan(t, pose, steps[:, None] * unit[None], None, self.dt)
+
+
+@dataclass
+class PolicyPlannerConfig:
+    """The `policy` planner: a checkpoint through `Navigator`.
+
+    Attributes:
+        checkpoint: the policy checkpoint.
+        step_length_m: metres per label step; None = the robot's cruise speed ÷ the checkpoint's label rate.
+        max_pose_age_s: seconds a pose may lag its frame.
+        device: torch device.
+    """
+
+    checkpoint: str = ""
+    step_length_m: float | None = None
+    max_pose_age_s: float = 3.0
+    device: str = "cpu"
+
+    def validate(self) -> None:
+        if not self.checkpoint:
+            raise ValueError("the policy planner needs a checkpoint (or run only the straight baseline)")
+
+
+@dataclass
+class StraightPlannerConfig:
+    """The `straight` baseline.
+
+    Attributes:
+        step_length_m: metres between waypoints; None = the robot's cruise speed × `dt_s`.
+        dt_s: seconds between waypoints.
+        max_pose_age_s: seconds a pose may lag its frame.
+    """
+
+    step_length_m: float | None = None
+    dt_s: float = 1.0
+    max_pose_age_s: float = 3.0
+
+
+PLANNERS: Registry[Planner] = Registry("planner", "citywalker.planners", ["citywalker.deploy.navigator"])
+
+
+@PLANNERS.register("policy", config=PolicyPlannerConfig)
+def _policy_planner(cfg: PolicyPlannerConfig, robot: RobotConfig) -> Navigator:
+    return Navigator.from_checkpoint(cfg.checkpoint, robot, cfg.step_length_m, cfg.device, cfg.max_pose_age_s)
+
+
+@PLANNERS.register("straight", config=StraightPlannerConfig)
+def _straight_planner(cfg: StraightPlannerConfig, robot: RobotConfig) -> StraightPlanner:
+    step = cfg.step_length_m if cfg.step_length_m is not None else robot.cruise_speed_mps * cfg.dt_s
+    return StraightPlanner(step, cfg.dt_s, max_pose_age=cfg.max_pose_age_s)
+
+
+def build_planner(name: str, options: dict | None, robot: RobotConfig) -> Planner:
+    """A registered planner for `robot` (options: the fields of its config)."""
+    return PLANNERS.build(name, options, robot)

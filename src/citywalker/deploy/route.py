@@ -24,10 +24,11 @@ from pathlib import Path
 
 import numpy as np
 
+from citywalker.errors import CitywalkerError
 from citywalker.geometry import GeoReference
 
 
-class RouteError(ValueError):
+class RouteError(CitywalkerError, ValueError):
     """A route file that cannot be read; the message names the file and the problem."""
 
 

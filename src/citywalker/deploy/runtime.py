@@ -86,6 +86,7 @@ class Runtime:
                 frame_time=None if self.plan is None else self.plan.t,
                 position_time=pose.t,
                 arrived=self.tracker.done,
+                dt=None if self.plan is None else self.plan.dt,
             )
             status = command.status
         self.robot.command(command.v, command.omega)

@@ -1,8 +1,8 @@
 """Reference predictors scored by the same harness as the policies, so every table has a floor.
 
-Both read only the sample's coords (N, 6, 2) in step units (5 past positions, the last (0, 0), then the target)
-and return waypoints (N, 5, 2) in step units plus arrival logits (N,):
-- constant velocity: repeat the last observed step (t−1 → t) five times;
+Both read only the sample's coords (N, C + 1, 2) in step units (C past positions, the last (0, 0), then the
+target) and return waypoints (N, H, 2) in step units plus arrival logits (N,), H the evaluation set's horizon:
+- constant velocity: repeat the last observed step (t−1 → t) H times;
 - straight to target: walk at one step unit per step (the clip's mean pace, by the definition of step units)
   straight at the target, stopping on it.
 Arrival: a baseline says "arrived" when, at its own pace, it would reach the target within the evaluation set's
@@ -15,11 +15,12 @@ from collections.abc import Callable
 
 import numpy as np
 
-HORIZON = 5
+from citywalker.spec import HORIZON
+
 DEFAULT_ARRIVAL_STEPS = 10.0  # the reference's arrived targets lie 5..10 label steps ahead
 ZERO = 1e-9
 
-Baseline = Callable[[np.ndarray, float], tuple[np.ndarray, np.ndarray]]
+Baseline = Callable[[np.ndarray, float, int], tuple[np.ndarray, np.ndarray]]
 
 
 def _logit(arrived: np.ndarray) -> np.ndarray:
@@ -27,25 +28,25 @@ def _logit(arrived: np.ndarray) -> np.ndarray:
 
 
 def constant_velocity(
-    coords: np.ndarray, arrival_steps: float = DEFAULT_ARRIVAL_STEPS
+    coords: np.ndarray, arrival_steps: float = DEFAULT_ARRIVAL_STEPS, horizon: int = HORIZON
 ) -> tuple[np.ndarray, np.ndarray]:
     coords = np.asarray(coords, dtype=np.float64)
-    v = coords[:, 4] - coords[:, 3]
-    k = np.arange(1, HORIZON + 1, dtype=np.float64)[None, :, None]
+    v = coords[:, -2] - coords[:, -3]
+    k = np.arange(1, horizon + 1, dtype=np.float64)[None, :, None]
     wps = k * v[:, None, :]
     speed = np.hypot(v[:, 0], v[:, 1])
-    dist = np.hypot(coords[:, 5, 0], coords[:, 5, 1])
+    dist = np.hypot(coords[:, -1, 0], coords[:, -1, 1])
     return wps, _logit(dist <= arrival_steps * speed)
 
 
 def straight_to_target(
-    coords: np.ndarray, arrival_steps: float = DEFAULT_ARRIVAL_STEPS
+    coords: np.ndarray, arrival_steps: float = DEFAULT_ARRIVAL_STEPS, horizon: int = HORIZON
 ) -> tuple[np.ndarray, np.ndarray]:
     coords = np.asarray(coords, dtype=np.float64)
-    target = coords[:, 5]
+    target = coords[:, -1]
     dist = np.hypot(target[:, 0], target[:, 1])
     unit = np.where(dist[:, None] > ZERO, target / np.maximum(dist, ZERO)[:, None], 0.0)
-    k = np.arange(1, HORIZON + 1, dtype=np.float64)[None, :]
+    k = np.arange(1, horizon + 1, dtype=np.float64)[None, :]
     along = np.minimum(k, dist[:, None])
     return along[..., None] * unit[:, None, :], _logit(dist <= arrival_steps)
 

@@ -19,6 +19,7 @@ import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 from citywalker.atomic import atomic_path  # noqa: E402
+from citywalker.config import ConfigError  # noqa: E402
 from citywalker.dataset.evalset import SCENARIOS  # noqa: E402
 from citywalker.evaluation.metrics import sample_errors  # noqa: E402
 from citywalker.evaluation.run import Evaluation, MethodResult  # noqa: E402
@@ -194,7 +195,7 @@ def write_plots(
     wanted = [*[s for s in SCENARIOS if s not in unl], "All"] if qualitative_for is None else list(qualitative_for)
     unknown = sorted(set(wanted) - {*SCENARIOS, "All"})
     if unknown:
-        raise ValueError(f"qualitative plots: unknown scenario(s) {unknown}; known: {[*SCENARIOS, 'All']}")
+        raise ConfigError(f"qualitative plots: unknown scenario(s) {unknown}; known: {[*SCENARIOS, 'All']}")
     for scenario in tqdm(wanted, desc="plots", disable=not progress):
         p = qualitative(ev, scenario, out / f"qualitative_{scenario.lower()}.png")
         if p is not None:

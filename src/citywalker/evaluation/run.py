@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from citywalker.config import ConfigError
 from citywalker.dataset.evalset import EvalSet, eval_set_path
 from citywalker.dataset.format import Dataset, DatasetError
 from citywalker.evaluation.baselines import BASELINES, arrival_steps_of
@@ -126,7 +127,7 @@ def predict_checkpoint(
     if feats is None:
         feats = _features_from_frames(dataset, evalset, policy, progress)
         source = f"frames encoded by {policy.encoder_key}"
-    wps = np.zeros((len(evalset), 5, 2), dtype=np.float64)
+    wps = np.zeros((len(evalset), evalset.horizon, 2), dtype=np.float64)
     logits = np.zeros(len(evalset), dtype=np.float64)
     coords = np.asarray(evalset.coords, dtype=np.float32)
     for s in range(0, len(evalset), batch_size):
@@ -141,6 +142,20 @@ def _scored(evalset: EvalSet, flags: np.ndarray, wps: np.ndarray, logits: np.nda
     return score(evalset.metres(wps), evalset.metres(evalset.waypoints), logits, evalset.arrival, flags, min_dist)
 
 
+def check_spec(spec, evalset: EvalSet, name: str) -> None:
+    """Refuse a policy whose label rate, context or horizon differ from the evaluation set's samples: its inputs
+    would mean other things than it was trained on."""
+    rate = evalset.info.get("label_rate_hz")
+    theirs = {"label_rate_hz": rate, "context": evalset.context, "horizon": evalset.horizon}
+    mine = {"label_rate_hz": spec.label_rate_hz, "context": spec.context, "horizon": spec.horizon}
+    bad = [f"{k} {mine[k]} (set: {theirs[k]})" for k in mine if theirs[k] is not None and float(theirs[k]) != mine[k]]
+    if bad:
+        raise ConfigError(
+            f"{name}: trained with {', '.join(bad)}; draw an evaluation set with the checkpoint's settings "
+            "(citywalker eval-sets --set label_rate_hz=…)"
+        )
+
+
 def evaluate(
     data: str | Path,
     checkpoints: list[tuple[str, str | Path]],
@@ -153,7 +168,7 @@ def evaluate(
 ) -> Evaluation:
     """Score each (name, checkpoint path) and the baselines on `<data>/eval/<split>.npz` (drawn with `seed` if
     missing). Samples never labelled by `citywalker scenarios` get the geometric scenarios only."""
-    from citywalker import load_policy
+    from citywalker.models.policy import load_policy
 
     dataset = Dataset(data)
     evalset, _ = load_or_build_eval_set(dataset, split, seed)
@@ -164,11 +179,12 @@ def evaluate(
     methods: list[MethodResult] = []
     names = [n for n, _ in checkpoints]
     if len(set(names)) != len(names):
-        raise ValueError(f"method names must be unique, got {names}")
+        raise ConfigError(f"method names must be unique, got {names}")
     for name, path in checkpoints:
         if name in BASELINES:
-            raise ValueError(f"method name {name!r} is taken by a baseline; choose another (name=path)")
+            raise ConfigError(f"method name {name!r} is taken by a baseline; choose another (name=path)")
         policy = load_policy(str(path))
+        check_spec(policy.spec, evalset, str(path))
         wps, logits, source = predict_checkpoint(policy, dataset, evalset, batch_size, progress)
         cfg = policy.config
         methods.append(
@@ -191,7 +207,7 @@ def evaluate(
     if baselines:
         horizon = arrival_steps_of(evalset.info)
         for name, (fn, text) in BASELINES.items():
-            wps, logits = fn(evalset.coords, horizon)
+            wps, logits = fn(evalset.coords, horizon, evalset.horizon)
             methods.append(
                 MethodResult(
                     name,
@@ -203,5 +219,5 @@ def evaluate(
                 )
             )
     if not methods:
-        raise ValueError("nothing to evaluate: give a checkpoint or keep the baselines")
+        raise ConfigError("nothing to evaluate: give a checkpoint or keep the baselines")
     return Evaluation(dataset, split, evalset, flags, about, min_dist, methods)

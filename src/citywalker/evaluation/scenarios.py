@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from citywalker.config import ConfigError
 from citywalker.dataset.evalset import SCENARIOS, EvalSet, eval_set_path
 from citywalker.evaluation.detectors import PERSON, TRAFFIC_LIGHT, Detections, Detector, build_detector
 from citywalker.geometry import agent_angle, wrap_angle
@@ -53,13 +54,13 @@ class ScenarioConfig:
 
     def validate(self) -> None:
         if not (0 < self.turn_deg < 180 and 0 < self.detour_deg < 180):
-            raise ValueError("turn_deg and detour_deg must be in (0, 180)")
+            raise ConfigError("turn_deg and detour_deg must be in (0, 180)")
         if not 0 < self.proximity_area <= 1:
-            raise ValueError("proximity_area must be in (0, 1]")
+            raise ConfigError("proximity_area must be in (0, 1]")
         if self.min_action_m < 0:
-            raise ValueError("min_action_m must be ≥ 0")
+            raise ConfigError("min_action_m must be ≥ 0")
         if self.crowd_persons < 1:
-            raise ValueError("crowd_persons must be ≥ 1")
+            raise ConfigError("crowd_persons must be ≥ 1")
 
     def __post_init__(self) -> None:
         self.validate()

@@ -15,11 +15,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from citywalker.config import to_dict
-from citywalker.dataset.format import DatasetError, DatasetInfo, DatasetWriter, Intrinsics
+from citywalker.camera import Intrinsics
+from citywalker.config import ConfigError, to_dict
+from citywalker.dataset.format import DatasetError, DatasetInfo, DatasetWriter
+from citywalker.errors import MissingDependencyError
 from citywalker.labeling.plan import ClipTask, plan_clips
 from citywalker.labeling.worker import ClipOutcome, LabelSettings, label_clip
 from citywalker.odometry import build_backend
+from citywalker.provenance import Identity, claim
 
 
 @dataclass
@@ -56,9 +59,9 @@ class LabelConfig:
 
     def validate(self) -> None:
         if self.pose_rate_hz <= 0 or self.clip_seconds <= 0:
-            raise ValueError("pose_rate_hz and clip_seconds must be positive")
+            raise ConfigError("pose_rate_hz and clip_seconds must be positive")
         if self.intrinsics is not None and len(self.intrinsics) != 4:
-            raise ValueError("intrinsics must be four numbers: fx fy cx cy (pixels)")
+            raise ConfigError("intrinsics must be four numbers: fx fy cx cy (pixels)")
 
 
 @dataclass
@@ -95,6 +98,14 @@ class JobSummary:
         )
 
 
+def label_identity(cfg: LabelConfig, backend_params: dict[str, Any]) -> Identity:
+    """What makes a dataset's labels: the VO backend and its resolved parameters, the rates, the clip cutting,
+    the camera given (how many workers ran it does not matter)."""
+    keep = ("vo", "pose_rate_hz", "label_rate_hz", "clip_seconds", "min_clip_seconds", "intrinsics", "kind")
+    settings = {k: getattr(cfg, k) for k in keep} | {"vo_params": backend_params}
+    return Identity("labelling", to_dict(settings))
+
+
 def run_label_job(
     inputs: list[str | Path],
     out: str | Path,
@@ -108,7 +119,8 @@ def run_label_job(
     cfg = config or LabelConfig()
     cfg.validate()
     t0 = time.perf_counter()
-    build_backend(cfg.vo, **cfg.vo_params)  # fail early (unknown name, missing extra) before any work
+    backend = build_backend(cfg.vo, **cfg.vo_params)  # fail early (unknown name, missing extra) before any work
+    claim(Path(out) / "identity.json", label_identity(cfg, backend.params()), "use another --out for other settings")
     info = DatasetInfo(kind=cfg.kind, pose_rate_hz=cfg.pose_rate_hz, label_rate_hz=cfg.label_rate_hz)
     info.config = {"label": to_dict(cfg)}
     writer = DatasetWriter(out, info)
@@ -190,7 +202,7 @@ def _ray_engine(tasks: list[ClipTask], s: LabelSettings, workers: int, address: 
     try:
         import ray
     except ModuleNotFoundError:
-        raise RuntimeError("--engine ray needs Ray: pip install citywalker[ray]") from None
+        raise MissingDependencyError("--engine ray needs Ray: pip install citywalker[ray]") from None
     started = not ray.is_initialized()
     if started:
         ray.init(address=address, num_cpus=None if address else workers, include_dashboard=False)

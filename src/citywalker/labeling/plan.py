@@ -12,6 +12,7 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
+from citywalker.config import ConfigError
 from citywalker.video import SourceInfo, VideoError, probe
 
 
@@ -34,7 +35,7 @@ class ClipTask:
 def clip_spans(t_start: float, t_end: float, clip_s: float, min_clip_s: float) -> list[tuple[float, float]]:
     """[t_start, t_end) cut into pieces of `clip_s` seconds; a last piece shorter than `min_clip_s` is merged."""
     if clip_s <= 0:
-        raise ValueError(f"clip length must be positive, got {clip_s}")
+        raise ConfigError(f"clip length must be positive, got {clip_s}")
     spans = []
     a = t_start
     while a < t_end - 1e-9:

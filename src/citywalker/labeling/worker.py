@@ -12,10 +12,11 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from citywalker import __version__
+from citywalker.camera import Intrinsics
 from citywalker.config import to_dict
-from citywalker.dataset.format import ClipRecord, Intrinsics
+from citywalker.dataset.format import ClipRecord
 from citywalker.labeling.plan import ClipTask
-from citywalker.odometry import ClipSpan, build_backend, scale_intrinsics, working_size
+from citywalker.odometry import ClipSpan, build_backend, working_size
 from citywalker.trajectory import Trajectory
 from citywalker.video import VideoError, sample_frames
 
@@ -71,7 +72,7 @@ def label_clip(task: ClipTask, s: LabelSettings) -> ClipOutcome:
     try:
         backend = _backend(s)
         size = working_size(info.width, info.height, backend.max_width)
-        k = scale_intrinsics(k_src, (info.width, info.height), size)
+        k = k_src.scaled((info.width, info.height), size)
         counter = _Counter()
         frames = (
             counter.wrap(

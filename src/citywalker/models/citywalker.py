@@ -25,10 +25,7 @@ import torch
 from torch import nn
 
 from citywalker.models.coords import PolarFourierEncoder
-
-CONTEXT = 5  # past observations t−4 … t
-HORIZON = 5  # predicted waypoints t+1 … t+5
-NUM_POINTS = CONTEXT + 1  # coordinate points: 5 past positions + the target
+from citywalker.spec import CONTEXT, HORIZON
 
 
 @dataclass
@@ -98,11 +95,11 @@ class PositionalEncoding(nn.Module):
 
 
 class TokenPredictor(nn.Module):
-    """Position encoding + pre-norm transformer encoder over the (B, 6, width) tokens; no final norm."""
+    """Position encoding + pre-norm transformer encoder over the (B, tokens, width) tokens; no final norm."""
 
-    def __init__(self, cfg: ModelConfig):
+    def __init__(self, cfg: ModelConfig, tokens: int):
         super().__init__()
-        self.positional_encoding = PositionalEncoding(NUM_POINTS, cfg.width)
+        self.positional_encoding = PositionalEncoding(tokens, cfg.width)
         layer = nn.TransformerEncoderLayer(
             d_model=cfg.width,
             nhead=cfg.heads,
@@ -119,52 +116,52 @@ class TokenPredictor(nn.Module):
 
 
 class CityWalkerModel(nn.Module):
-    """`model(obs_features (B, 5, D), coords (B, 6, 2)) → ModelOutput` (see the module docstring).
+    """`model(obs_features (B, C, D), coords (B, C + 1, 2)) → ModelOutput` (see the module docstring); C = context
+    (5), H = horizon (5), both from the checkpoint's `PolicySpec`.
 
-    coords: 5 past positions t−4 … t (the last is (0, 0)) and the target, agent frame, step units.
+    coords: C past positions t−C+1 … t (the last is (0, 0)) and the target, agent frame, step units.
     """
 
-    def __init__(self, cfg: ModelConfig, encoder_dim: int):
+    def __init__(self, cfg: ModelConfig, encoder_dim: int, context: int = CONTEXT, horizon: int = HORIZON):
         super().__init__()
         cfg.validate()
-        if encoder_dim < 1:
-            raise ValueError(f"encoder_dim must be ≥ 1, got {encoder_dim}")
+        if encoder_dim < 1 or context < 1 or horizon < 1:
+            raise ValueError(f"encoder_dim, context and horizon must be ≥ 1, got {encoder_dim}, {context}, {horizon}")
         self.cfg = cfg
-        self.encoder_dim = encoder_dim
+        self.encoder_dim, self.context, self.horizon = encoder_dim, context, horizon
+        points = context + 1  # the past positions and the target: one coordinate token
         w = cfg.width
         self.cord_embedding = PolarFourierEncoder(cfg.num_freqs, include_input=True)
-        self.compress_goal_enc = nn.Linear(self.cord_embedding.out_dim * NUM_POINTS, w)
+        self.compress_goal_enc = nn.Linear(self.cord_embedding.out_dim * points, w)
         if encoder_dim != w:
             self.compress_obs_enc = nn.Linear(encoder_dim, w)
             self.feature_head = nn.Linear(w, encoder_dim)
-        self.predictor = TokenPredictor(cfg)
+        self.predictor = TokenPredictor(cfg, context + 1)
         layers: list[nn.Module] = []
-        dims = [NUM_POINTS * w, *cfg.mlp_dims]
+        dims = [(context + 1) * w, *cfg.mlp_dims]
         for i in range(len(cfg.mlp_dims)):
             if i:
                 layers.append(nn.ReLU())
             layers.append(nn.Linear(dims[i], dims[i + 1]))
         self.predictor_mlp = nn.Sequential(*layers)
-        self.wp_predictor = nn.Linear(cfg.mlp_dims[-1], HORIZON * 2)
+        self.wp_predictor = nn.Linear(cfg.mlp_dims[-1], horizon * 2)
         self.arrive_predictor = nn.Linear(cfg.mlp_dims[-1], 1)
 
     def forward(self, obs_features: torch.Tensor, coords: torch.Tensor) -> ModelOutput:
-        b = obs_features.shape[0]
-        if obs_features.ndim != 3 or obs_features.shape[1:] != (CONTEXT, self.encoder_dim):
-            raise ValueError(
-                f"obs_features must be (B, {CONTEXT}, {self.encoder_dim}), got {tuple(obs_features.shape)}"
-            )
-        if coords.shape != (b, NUM_POINTS, 2):
-            raise ValueError(f"coords must be ({b}, {NUM_POINTS}, 2), got {tuple(coords.shape)}")
+        b, c = obs_features.shape[0], self.context
+        if obs_features.ndim != 3 or obs_features.shape[1:] != (c, self.encoder_dim):
+            raise ValueError(f"obs_features must be (B, {c}, {self.encoder_dim}), got {tuple(obs_features.shape)}")
+        if coords.shape != (b, c + 1, 2):
+            raise ValueError(f"coords must be ({b}, {c + 1}, 2), got {tuple(coords.shape)}")
         obs = obs_features
         if self.encoder_dim != self.cfg.width:
             obs = self.compress_obs_enc(obs)
         goal = self.compress_goal_enc(self.cord_embedding(coords.to(obs.dtype))).unsqueeze(1)
-        out = self.predictor(torch.cat([obs, goal], dim=1))  # (B, 6, width)
+        out = self.predictor(torch.cat([obs, goal], dim=1))  # (B, C + 1, width)
         hidden = self.predictor_mlp(out.reshape(b, -1))
-        waypoints = torch.cumsum(self.wp_predictor(hidden).view(b, HORIZON, 2), dim=1)
+        waypoints = torch.cumsum(self.wp_predictor(hidden).view(b, self.horizon, 2), dim=1)
         arrival = self.arrive_predictor(hidden)
-        future = out[:, :CONTEXT]
+        future = out[:, :c]
         if self.encoder_dim != self.cfg.width:
             future = self.feature_head(future)
         return ModelOutput(waypoints, arrival, future)

@@ -31,9 +31,16 @@ from typing import Any
 
 import torch
 
-from citywalker.models.checkpoint import CheckpointError, EncoderConfig, save_policy, tensor_digest
+from citywalker.models.checkpoint import (
+    CheckpointError,
+    EncoderConfig,
+    load_weights_only,
+    save_policy,
+    tensor_digest,
+)
 from citywalker.models.citywalker import CityWalkerModel, ModelConfig, sinusoidal_positions
 from citywalker.models.encoders.preprocess import IMAGENET_MEAN, IMAGENET_STD
+from citywalker.spec import PolicySpec
 
 PREFIX = "model."
 STRAY = "predictor.sa_layer."
@@ -81,7 +88,7 @@ def read_official(path: str | Path) -> tuple[dict[str, torch.Tensor], dict[str, 
         raise OfficialCheckpointError(f"{path}: no such file")
     try:
         with torch.serialization.safe_globals([(ReferenceNamespace, "__main__.DictNamespace")]):
-            raw = torch.load(path, map_location="cpu", weights_only=True)
+            raw = load_weights_only(path)
     except Exception as e:  # untrusted bytes; the weights-only unpickler ran no code whatever it raised
         m = re.search(r"(?:Unsupported global: GLOBAL|unsupported GLOBAL) (\S+)", str(e))
         if m:
@@ -289,6 +296,15 @@ def convert(
     return model_cfg, report.encoder, head, dino, report
 
 
+def reference_spec(hp: dict[str, Any] | None) -> PolicySpec:
+    """What the reference's models read and predict: 1 Hz labels (its poses subsampled to 1 Hz), its context size
+    and trajectory length, and its target sampling (arrived 5–10 steps ahead, others up to 50); no record of the
+    training data's step lengths."""
+    context = int(_get(hp, "model.obs_encoder.context_size", 5))
+    horizon = int(_get(hp, "model.decoder.len_traj_pred", 5))
+    return PolicySpec.reference(context=context, horizon=horizon)
+
+
 def import_official(path: str | Path, out: str | Path) -> ImportReport:
     """Read a reference checkpoint and write it as a policy checkpoint (`citywalker.load_policy` reads it)."""
     path = Path(path)
@@ -314,6 +330,7 @@ def import_official(path: str | Path, out: str | Path) -> ImportReport:
         out,
         model,
         enc_cfg,
+        spec=reference_spec(hp),
         encoder_module=encoder,
         embed_encoder_weights=True,
         training=hp,

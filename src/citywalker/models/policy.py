@@ -4,10 +4,12 @@
     >>> policy = citywalker.load_policy("model.ckpt")                         # doctest: +SKIP
     >>> waypoints, arrival_logits = policy.predict(frames, coords)            # doctest: +SKIP
 
-`predict(frames (B, 5, 3, H, W) RGB in [0, 1], coords (B, 6, 2))` → waypoints (B, 5, 2), arrival logits (B, 1).
-coords: the 5 past positions t−4 … t (the last is (0, 0)) and the target, agent frame (x right, y forward), step
-units; waypoints t+1 … t+5 in the same frame and units. `predict_features` takes already-encoded frames
-(B, 5, D) instead — what a runtime with a rolling cache of encoded frames calls, encoding only the newest frame.
+`predict(frames (B, C, 3, H, W) RGB in [0, 1], coords (B, C + 1, 2))` → waypoints (B, H, 2), arrival logits
+(B, 1), with C = context and H = horizon of the checkpoint's `spec` (5 and 5). coords: the C past positions
+t−C+1 … t (the last is (0, 0)) and the target, agent frame (x right, y forward), step units; waypoints t+1 … t+H
+in the same frame and units. `predict_features` takes already-encoded frames (B, C, D) instead — what a runtime
+with a rolling cache of encoded frames calls, encoding only the newest frame. `policy.spec` says what the units
+mean (label rate, target range, step statistics).
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ import torch
 from torch import nn
 
 from citywalker.models.checkpoint import CheckpointError, PolicyConfig, build_model, read_checkpoint, tensor_digest
-from citywalker.models.citywalker import CONTEXT, CityWalkerModel
+from citywalker.models.citywalker import CityWalkerModel
 from citywalker.models.encoders.base import FrameEncoder
 
 
@@ -43,6 +45,11 @@ class Policy(nn.Module):
         self.config = config
         for p in self.parameters():
             p.requires_grad_(False)
+
+    @property
+    def spec(self):
+        """The checkpoint's `citywalker.spec.PolicySpec`: label rate, context, horizon, target range, units."""
+        return self.config.spec
 
     @property
     def encoder_key(self) -> str:
@@ -75,8 +82,9 @@ class Policy(nn.Module):
     @torch.no_grad()
     def predict(self, frames: torch.Tensor, coords: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(B, 5, 3, H, W) RGB in [0, 1], (B, 6, 2) coords → waypoints (B, 5, 2), arrival logits (B, 1)."""
-        if frames.ndim != 5 or frames.shape[1] != CONTEXT:
-            raise ValueError(f"frames must be (B, {CONTEXT}, 3, H, W), got {tuple(frames.shape)}")
+        c = self.config.spec.context
+        if frames.ndim != 5 or frames.shape[1] != c:
+            raise ValueError(f"frames must be (B, {c}, 3, H, W), got {tuple(frames.shape)}")
         return self.predict_features(self.encode(frames), coords)
 
 

@@ -14,7 +14,6 @@ from citywalker.odometry.base import (
     backend_names,
     build_backend,
     register_backend,
-    scale_intrinsics,
     working_size,
 )
 from citywalker.odometry.metrics import TrajectoryErrors, evaluate, umeyama
@@ -31,7 +30,6 @@ __all__ = [
     "build_backend",
     "evaluate",
     "register_backend",
-    "scale_intrinsics",
     "umeyama",
     "working_size",
 ]

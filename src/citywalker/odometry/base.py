@@ -8,20 +8,22 @@ naming the install step when built without their package.
 
 from __future__ import annotations
 
-import importlib
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
 
-from citywalker.dataset.format import Intrinsics, Segment
-from citywalker.trajectory import Trajectory
+from citywalker.camera import Intrinsics
+from citywalker.config import to_dict
+from citywalker.errors import MissingDependencyError
+from citywalker.registry import Registry
+from citywalker.trajectory import Segment, Trajectory
 
 
-class BackendUnavailable(RuntimeError):
+class BackendUnavailable(MissingDependencyError):
     """An optional backend whose package is not installed; the message says how to install it."""
 
 
@@ -67,7 +69,7 @@ class OdometryResult:
 
 
 class OdometryBackend(ABC):
-    """Monocular VO over one clip.
+    """Monocular VO over one clip, configured by one dataclass (`config`, recorded in each clip's meta).
 
     Class attributes say what frames to feed: `gray` (uint8 (H, W) luma, else (H, W, 3) RGB), `needs_frames`
     (False: the backend reads poses from elsewhere), `max_width` (frames wider than this are scaled down, with
@@ -79,39 +81,43 @@ class OdometryBackend(ABC):
     needs_frames: ClassVar[bool] = True
     max_width: int | None = None
 
+    def __init__(self, config: Any = None):
+        self.config = config
+
     @abstractmethod
     def run(self, frames: Iterable[tuple[float, np.ndarray]], intrinsics: Intrinsics, clip: ClipSpan) -> OdometryResult:
         """Track `frames` ((t seconds, image) in increasing t) seen through `intrinsics` (pixels of those frames)."""
 
     def params(self) -> dict[str, Any]:
-        """The backend's resolved parameters, recorded in each clip's meta."""
-        return {}
+        """The backend's resolved parameters (its config's fields), recorded in each clip's meta."""
+        return {} if self.config is None else to_dict(self.config)
 
 
-BACKENDS: dict[str, Callable[..., OdometryBackend]] = {}
-_BUILTIN = {"opencv": "opencv_vo", "pycolmap": "colmap", "dpvo": "dpvo", "import": "imported"}
+BACKENDS: Registry[OdometryBackend] = Registry(
+    "VO backend",
+    "citywalker.vo_backends",
+    [f"citywalker.odometry.{m}" for m in ("opencv_vo", "colmap", "dpvo", "imported")],
+)
 
 
-def register_backend(name: str) -> Callable[[type[OdometryBackend]], type[OdometryBackend]]:
+def register_backend(name: str, *, config: type | None = None):
+    """Class decorator: register an `OdometryBackend` subclass under `name` (its config: `config` or its `Config`)."""
+
     def deco(cls: type[OdometryBackend]) -> type[OdometryBackend]:
         cls.name = name
-        BACKENDS[name] = cls
-        return cls
+        return BACKENDS.register(name, config=config)(cls)
 
     return deco
 
 
 def backend_names() -> list[str]:
-    return sorted(set(BACKENDS) | set(_BUILTIN))
+    return BACKENDS.names()
 
 
 def build_backend(name: str, **params: Any) -> OdometryBackend:
-    """Build a registered backend by name; unknown names and missing optional packages fail with a clear message."""
-    if name not in BACKENDS and name in _BUILTIN:
-        importlib.import_module(f"citywalker.odometry.{_BUILTIN[name]}")
-    if name not in BACKENDS:
-        raise KeyError(f"unknown VO backend {name!r}; known: {backend_names()}")
-    return BACKENDS[name](**params)
+    """Build a registered backend by name; unknown names, bad parameters and missing optional packages fail with
+    a clear message (`CitywalkerError`)."""
+    return BACKENDS.build(name, params)
 
 
 def working_size(width: int, height: int, max_width: int | None) -> tuple[int, int]:
@@ -120,9 +126,3 @@ def working_size(width: int, height: int, max_width: int | None) -> tuple[int, i
         return width, height
     s = max_width / width
     return max_width - max_width % 2, max(2, int(round(height * s / 2)) * 2)
-
-
-def scale_intrinsics(k: Intrinsics, src: tuple[int, int], dst: tuple[int, int]) -> Intrinsics:
-    """Intrinsics at `src` (width, height) pixels → the same camera at `dst` pixels."""
-    sx, sy = dst[0] / src[0], dst[1] / src[1]
-    return Intrinsics(k.fx * sx, k.fy * sy, (k.cx + 0.5) * sx - 0.5, (k.cy + 0.5) * sy - 0.5)

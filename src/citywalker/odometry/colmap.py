@@ -12,12 +12,13 @@ from __future__ import annotations
 import importlib.util
 import tempfile
 from collections.abc import Iterable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from citywalker.dataset.format import Intrinsics
+from citywalker.camera import Intrinsics
 from citywalker.geometry import invert_pose
 from citywalker.odometry.base import (
     BackendUnavailable,
@@ -29,23 +30,34 @@ from citywalker.odometry.base import (
 )
 
 
-@register_backend("pycolmap")
+@dataclass
+class PycolmapConfig:
+    """Parameters of the pycolmap backend.
+
+    Attributes:
+        overlap: sequential matching: each frame is matched with this many following frames.
+        max_image_size: frames are scaled down to at most this many pixels on their longer side.
+        threads: CPU threads of feature extraction, matching and mapping.
+        min_segment_poses: runs of registered frames shorter than this are dropped.
+    """
+
+    overlap: int = 10
+    max_image_size: int = 1280
+    threads: int = 1
+    min_segment_poses: int = 3
+
+
+@register_backend("pycolmap", config=PycolmapConfig)
 class PycolmapBackend(OdometryBackend):
     """COLMAP incremental mapping through pycolmap."""
 
     gray = True
 
-    def __init__(self, overlap: int = 10, max_image_size: int = 1280, threads: int = 1, min_segment_poses: int = 3):
+    def __init__(self, config: PycolmapConfig | None = None):
         if importlib.util.find_spec("pycolmap") is None:
             raise BackendUnavailable("the pycolmap backend needs pycolmap: pip install citywalker[colmap]")
-        self.overlap = overlap
-        self.max_image_size = max_image_size
-        self.threads = threads
-        self.min_segment_poses = min_segment_poses
-        self.max_width = max_image_size
-
-    def params(self) -> dict[str, Any]:
-        return {"overlap": self.overlap, "max_image_size": self.max_image_size, "threads": self.threads}
+        super().__init__(config or PycolmapConfig())
+        self.max_width = self.config.max_image_size
 
     def run(self, frames: Iterable[tuple[float, np.ndarray]], intrinsics: Intrinsics, clip: ClipSpan) -> OdometryResult:
         import cv2
@@ -67,8 +79,8 @@ class PycolmapBackend(OdometryBackend):
             reader.camera_model = "PINHOLE"
             reader.camera_params = f"{intrinsics.fx},{intrinsics.fy},{intrinsics.cx},{intrinsics.cy}"
             extraction = pycolmap.FeatureExtractionOptions()
-            extraction.num_threads = self.threads
-            extraction.max_image_size = self.max_image_size
+            extraction.num_threads = self.config.threads
+            extraction.max_image_size = self.config.max_image_size
             pycolmap.extract_features(
                 db,
                 images,
@@ -78,13 +90,13 @@ class PycolmapBackend(OdometryBackend):
                 device=pycolmap.Device.cpu,
             )
             pairing = pycolmap.SequentialPairingOptions()
-            pairing.overlap = self.overlap
+            pairing.overlap = self.config.overlap
             pycolmap.match_sequential(db, pairing_options=pairing, device=pycolmap.Device.cpu)
             opts = pycolmap.IncrementalPipelineOptions()
             opts.ba_refine_focal_length = False
             opts.ba_refine_principal_point = False
             opts.ba_refine_extra_params = False
-            opts.num_threads = self.threads
+            opts.num_threads = self.config.threads
             recs = pycolmap.incremental_mapping(db, images, root / "sparse", options=opts)
             if not recs:
                 return OdometryResult([], stats | {"reason": "no reconstruction"})
@@ -106,7 +118,7 @@ class PycolmapBackend(OdometryBackend):
             if i < len(times) and i in poses:
                 run.append(i)
                 continue
-            if len(run) >= self.min_segment_poses:
+            if len(run) >= self.config.min_segment_poses:
                 reason = "end" if i == len(times) else "unregistered"
                 segs.append(
                     TrackedSegment(np.array([times[j] for j in run]), np.array([poses[j] for j in run]), reason)

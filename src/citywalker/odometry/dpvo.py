@@ -8,11 +8,11 @@ from __future__ import annotations
 
 import importlib.util
 from collections.abc import Iterable
-from typing import Any
+from dataclasses import dataclass
 
 import numpy as np
 
-from citywalker.dataset.format import Intrinsics
+from citywalker.camera import Intrinsics
 from citywalker.geometry import tum_rows_to_poses
 from citywalker.odometry.base import (
     BackendUnavailable,
@@ -29,23 +29,34 @@ INSTALL = (
 )
 
 
-@register_backend("dpvo")
+@dataclass
+class DPVOConfig:
+    """Parameters of the DPVO backend.
+
+    Attributes:
+        weights: path of DPVO's network weights (dpvo.pth).
+        config: DPVO's own YAML config file (None = its default).
+        max_width: frames wider than this are scaled down (DPVO was trained on about 640 px).
+    """
+
+    weights: str | None = None
+    config: str | None = None
+    max_width: int | None = 640
+
+
+@register_backend("dpvo", config=DPVOConfig)
 class DPVOBackend(OdometryBackend):
     """Runs DPVO on RGB frames; DPVO returns one trajectory per clip (it does not report tracking loss)."""
 
     gray = False
 
-    def __init__(self, weights: str | None = None, config: str | None = None, max_width: int | None = 640):
+    def __init__(self, config: DPVOConfig | None = None):
         if importlib.util.find_spec("dpvo") is None:
             raise BackendUnavailable(INSTALL)
-        if not weights:
+        super().__init__(config or DPVOConfig())
+        if not self.config.weights:
             raise BackendUnavailable("DPVO needs its network weights: `--vo-param weights=/path/to/dpvo.pth`")
-        self.weights = weights
-        self.config = config
-        self.max_width = max_width
-
-    def params(self) -> dict[str, Any]:
-        return {"weights": self.weights, "config": self.config, "max_width": self.max_width}
+        self.max_width = self.config.max_width
 
     def run(self, frames: Iterable[tuple[float, np.ndarray]], intrinsics: Intrinsics, clip: ClipSpan) -> OdometryResult:
         import torch
@@ -54,15 +65,15 @@ class DPVOBackend(OdometryBackend):
 
         if not torch.cuda.is_available():
             raise BackendUnavailable("DPVO needs a CUDA GPU; none is visible to torch")
-        if self.config:
-            cfg.merge_from_file(self.config)
+        if self.config.config:
+            cfg.merge_from_file(self.config.config)
         slam = None
         k = torch.tensor([intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy], device="cuda")
         n = 0
         for t, rgb in frames:
             bgr = np.ascontiguousarray(rgb[..., ::-1])
             if slam is None:
-                slam = DPVO(cfg, self.weights, ht=bgr.shape[0], wd=bgr.shape[1], viz=False)
+                slam = DPVO(cfg, self.config.weights, ht=bgr.shape[0], wd=bgr.shape[1], viz=False)
             with torch.no_grad():
                 slam(t, torch.from_numpy(bgr).permute(2, 0, 1).cuda(), k)
             n += 1

@@ -10,47 +10,49 @@ at `rate_hz` from `time_offset_s`, or from a `times.txt` beside them.
 from __future__ import annotations
 
 from collections.abc import Iterable
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Literal
 
 import numpy as np
 
-from citywalker.dataset.format import Intrinsics
+from citywalker.camera import Intrinsics
 from citywalker.odometry.base import ClipSpan, OdometryBackend, OdometryResult, TrackedSegment, register_backend
 from citywalker.trajectory import TrajectoryFormatError, read_trajectory
 
 SUFFIXES = (".tum", ".txt", ".kitti")
 
 
-@register_backend("import")
+@dataclass
+class ImportConfig:
+    """Where existing poses are and how their times read.
+
+    Attributes:
+        path: a pose file (TUM or KITTI) or a folder of `<video-stem>.tum|.txt|.kitti` files.
+        time_unit: the file's times are `seconds` of the source, or `rows` (a counter at `rate_hz`).
+        rate_hz: poses per second when times are rows (or the file is KITTI without a times.txt).
+        time_offset_s: seconds added to every pose time.
+    """
+
+    path: str | None = None
+    time_unit: Literal["seconds", "rows"] = "seconds"
+    rate_hz: float = 5.0
+    time_offset_s: float = 0.0
+
+    def validate(self) -> None:
+        if not self.path:
+            raise ValueError("the import backend needs `path`: a pose file or a folder of <video-stem>.tum files")
+
+
+@register_backend("import", config=ImportConfig)
 class ImportedPoses(OdometryBackend):
     """Read existing camera-to-world poses instead of computing them."""
 
     needs_frames = False
 
-    def __init__(
-        self,
-        path: str | None = None,
-        time_unit: Literal["seconds", "rows"] = "seconds",
-        rate_hz: float = 5.0,
-        time_offset_s: float = 0.0,
-    ):
-        if not path:
-            raise ValueError("the import backend needs `path`: a pose file or a folder of <video-stem>.tum files")
-        if time_unit not in ("seconds", "rows"):
-            raise ValueError(f"time_unit must be 'seconds' or 'rows', got {time_unit!r}")
-        self.path = Path(path)
-        self.time_unit = time_unit
-        self.rate_hz = rate_hz
-        self.time_offset_s = time_offset_s
-
-    def params(self) -> dict[str, Any]:
-        return {
-            "path": str(self.path),
-            "time_unit": self.time_unit,
-            "rate_hz": self.rate_hz,
-            "time_offset_s": self.time_offset_s,
-        }
+    def __init__(self, config: ImportConfig):
+        super().__init__(config)
+        self.path = Path(config.path)
 
     def pose_file(self, source: Path) -> Path:
         if self.path.is_file():
@@ -70,10 +72,10 @@ class ImportedPoses(OdometryBackend):
             raise ValueError(str(e)) from e
         t = traj.t
         kitti_rows = len(path.read_text().split("\n", 1)[0].split()) == 12 and not times_txt.exists()
-        if self.time_unit == "rows" or kitti_rows:
-            t = t / self.rate_hz + self.time_offset_s
+        if self.config.time_unit == "rows" or kitti_rows:
+            t = t / self.config.rate_hz + self.config.time_offset_s
         else:
-            t = t + self.time_offset_s
+            t = t + self.config.time_offset_s
         sel = (t >= clip.t_start - 1e-6) & (t < clip.t_end - 1e-6)
         stats = {"rows_in_file": len(t), "poses": int(sel.sum()), "file": str(path)}
         if not sel.any():

@@ -27,13 +27,13 @@ parabola through the best three (`calibrate_k1`).
 from __future__ import annotations
 
 from collections.abc import Iterable
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Any
 
 import cv2
 import numpy as np
 
-from citywalker.dataset.format import Intrinsics
+from citywalker.camera import Intrinsics
 from citywalker.odometry.base import ClipSpan, OdometryBackend, OdometryResult, TrackedSegment, register_backend
 from citywalker.odometry.bundle import bundle_adjust
 
@@ -75,8 +75,7 @@ class OpenCVVOConfig:
         refine_max_px: largest disagreement between chained and re-tracked positions before a track is dropped.
         retriangulate: at each keyframe, re-triangulate mapped points from their birth keyframe to the new one
             when the rays are now `retriangulate_gain` times wider apart (a better-conditioned depth). Off by
-            default: the window adjustment refines the points; it helped only without adjustment (KITTI-07 dev,
-            k1 = 0: ATE 0.198 → 0.160 m at 10 Hz).
+            default: the window adjustment refines the points; it helped only without adjustment (docs/labeling.md).
         retriangulate_gain: how much wider the rays must be before a point is replaced.
         ba_window: keyframes refined together by bundle adjustment at each new keyframe (< 3: off); the oldest
             two stay fixed. 6 costs ~25 % of the backend's time at 640 px, 5 Hz.
@@ -87,8 +86,8 @@ class OpenCVVOConfig:
         calib_keyframes: the keyframe of a segment at which k1 is estimated, over all keyframes so far.
         calib_step: spacing of the five k1 values tried (so ±2 steps around the start are searched).
         calib_iterations: most Levenberg–Marquardt steps per adjustment while estimating k1.
-        calib_min_gain: the estimate replaces the start only when it lowers the cost by this fraction (on KITTI-07
-            dev 0.018 beats 0 by 6.6 %); where k1 is barely observable the start is kept.
+        calib_min_gain: the estimate replaces the start only when it lowers the cost by this fraction; where k1 is
+            barely observable the start is kept.
         seed: OpenCV's random seed for RANSAC, set at the start of every clip (reproducible poses).
         max_width: frames wider than this are scaled down first.
     """
@@ -130,18 +129,15 @@ class OpenCVVOConfig:
     max_width: int | None = 1280
 
 
-@register_backend("opencv")
+@register_backend("opencv", config=OpenCVVOConfig)
 class OpenCVVO(OdometryBackend):
     """Monocular VO with OpenCV (CPU); see the module docstring."""
 
     gray = True
 
-    def __init__(self, **params: Any):
-        self.config = OpenCVVOConfig(**params)
+    def __init__(self, config: OpenCVVOConfig | None = None):
+        super().__init__(config or OpenCVVOConfig())
         self.max_width = self.config.max_width
-
-    def params(self) -> dict[str, Any]:
-        return asdict(self.config)
 
     def run(self, frames: Iterable[tuple[float, np.ndarray]], intrinsics: Intrinsics, clip: ClipSpan) -> OdometryResult:
         cv2.setRNGSeed(self.config.seed)  # RANSAC draws: the same clip gives the same poses in any process
@@ -702,8 +698,8 @@ def holds_scale(keyframes: list[np.ndarray]) -> bool:
     fixed) are far enough apart to hold the window's scale.
 
     Why: a walker standing at a light and looking around makes keyframes (points leave the view) at one place;
-    with the two fixed ones almost coincident the scale is free and the adjustment shrank it (a 90 s walk lost
-    10× of its scale within 30 s: ATE 18 m, 0.6 m with this check). Such windows are left unadjusted."""
+    with the two fixed ones almost coincident the scale is free and the adjustment shrinks it (docs/labeling.md has
+    the walk where it did). Such windows are left unadjusted."""
     centres = np.array([_centre(c) for c in keyframes])
     spread = np.linalg.norm(centres - centres[0], axis=1)
     return bool(spread[1] > 0 and spread[1] >= MIN_FIXED_BASELINE * spread.max())

@@ -17,7 +17,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from citywalker.dataset.format import Intrinsics
+from citywalker.camera import Intrinsics
 from citywalker.sim.camera import depth_from_buffer, project
 from citywalker.sim.renderer import PedestrianInstances
 from citywalker.sim.world import CURB_M, World

@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from citywalker.dataset.format import Intrinsics
+from citywalker.camera import Intrinsics
 from citywalker.sim.config import CameraConfig
 
 NEAR_M = 0.05

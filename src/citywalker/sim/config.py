@@ -10,6 +10,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from citywalker.config import ConfigError
+
 
 @dataclass
 class GpsConfig:
@@ -29,11 +31,11 @@ class GpsConfig:
     def validate(self) -> None:
         for name in ("sigma_m", "bias_sigma_m"):
             if getattr(self, name) < 0:
-                raise ValueError(f"gps.{name} must be ≥ 0")
+                raise ConfigError(f"gps.{name} must be ≥ 0")
         if self.bias_tau_s <= 0 or self.rate_hz <= 0:
-            raise ValueError("gps.bias_tau_s and gps.rate_hz must be > 0")
+            raise ConfigError("gps.bias_tau_s and gps.rate_hz must be > 0")
         if not 0.0 <= self.dropout_prob < 1.0:
-            raise ValueError("gps.dropout_prob must be in [0, 1)")
+            raise ConfigError("gps.dropout_prob must be in [0, 1)")
 
 
 @dataclass
@@ -63,13 +65,13 @@ class CityConfig:
 
     def validate(self) -> None:
         if self.blocks_x < 2 or self.blocks_y < 2:
-            raise ValueError("city.blocks_x and city.blocks_y must be ≥ 2")
+            raise ConfigError("city.blocks_x and city.blocks_y must be ≥ 2")
         if not 40.0 <= self.block_min_m <= self.block_max_m:
-            raise ValueError("city.block_min_m must be ≥ 40 and ≤ city.block_max_m")
+            raise ConfigError("city.block_min_m must be ≥ 40 and ≤ city.block_max_m")
         if self.road_width_m < 4 or self.sidewalk_width_m < 2.5:
-            raise ValueError("city.road_width_m must be ≥ 4 and city.sidewalk_width_m ≥ 2.5")
+            raise ConfigError("city.road_width_m must be ≥ 4 and city.sidewalk_width_m ≥ 2.5")
         if self.light_cycle_s < 10:
-            raise ValueError("city.light_cycle_s must be ≥ 10")
+            raise ConfigError("city.light_cycle_s must be ≥ 10")
 
 
 @dataclass
@@ -87,11 +89,11 @@ class CameraConfig:
 
     def validate(self) -> None:
         if self.width < 16 or self.height < 16:
-            raise ValueError("camera.width and camera.height must be ≥ 16 pixels")
+            raise ConfigError("camera.width and camera.height must be ≥ 16 pixels")
         if not 20.0 <= self.hfov_deg <= 150.0:
-            raise ValueError("camera.hfov_deg must be in [20, 150]")
+            raise ConfigError("camera.hfov_deg must be in [20, 150]")
         if not 0.1 <= self.height_m <= 3.0:
-            raise ValueError("camera.height_m must be in [0.1, 3] metres")
+            raise ConfigError("camera.height_m must be in [0.1, 3] metres")
 
     @property
     def fx(self) -> float:
@@ -112,11 +114,11 @@ class LookConfig:
 
     def validate(self) -> None:
         if not 5.0 <= self.time_of_day_h <= 20.0:
-            raise ValueError("look.time_of_day_h must be in [5, 20]")
+            raise ConfigError("look.time_of_day_h must be in [5, 20]")
         if self.fog_density < 0:
-            raise ValueError("look.fog_density must be ≥ 0")
+            raise ConfigError("look.fog_density must be ≥ 0")
         if self.textures not in ("procedural", "miniworld"):
-            raise ValueError("look.textures must be 'procedural' or 'miniworld'")
+            raise ConfigError("look.textures must be 'procedural' or 'miniworld'")
 
 
 @dataclass
@@ -148,10 +150,10 @@ class SimConfig:
 
     def validate(self) -> None:
         if self.pedestrians < 0:
-            raise ValueError("pedestrians must be ≥ 0")
+            raise ConfigError("pedestrians must be ≥ 0")
         if self.control_hz <= 0 or self.robot_radius_m <= 0:
-            raise ValueError("control_hz and robot_radius_m must be > 0")
+            raise ConfigError("control_hz and robot_radius_m must be > 0")
         if self.timeout_s < 0:
-            raise ValueError("timeout_s must be ≥ 0")
+            raise ConfigError("timeout_s must be ≥ 0")
         for sub in (self.city, self.camera, self.look, self.gps):
             sub.validate()

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from citywalker.errors import MissingDependencyError
 from citywalker.sim.planner import Path, RoutePlanner
 from citywalker.sim.renderer import PedestrianInstances
 from citywalker.sim.world import World
@@ -31,7 +32,7 @@ def _rvo():
     try:
         import pyrvo
     except ImportError as e:
-        raise RuntimeError("pedestrians need pyrvo (ORCA): pip install pyrvo") from e
+        raise MissingDependencyError("pedestrians need pyrvo (ORCA): pip install pyrvo") from e
     return pyrvo
 
 

@@ -29,7 +29,7 @@ from citywalker.sim.camera import camera_pose, intrinsics_of
 from citywalker.sim.config import SimConfig
 from citywalker.sim.crowd import PED_RADIUS, Crowd
 from citywalker.sim.gps import GpsFix, GpsModel
-from citywalker.sim.planner import SCENARIOS, Path, RoutePlanner
+from citywalker.sim.planner import ROUTE_KINDS, Path, RoutePlanner
 from citywalker.sim.renderer import Renderer
 from citywalker.sim.textures import load as load_textures
 from citywalker.sim.world import CROSSWALK, SIDEWALK, World
@@ -155,8 +155,8 @@ class Env:
             scenario = None
             self._route_xy = np.asarray(xy, dtype=np.float64)
         else:
-            if scenario not in SCENARIOS:
-                raise ValueError(f"unknown scenario {scenario!r}; choose from {', '.join(SCENARIOS)}")
+            if scenario not in ROUTE_KINDS:
+                raise ValueError(f"unknown scenario {scenario!r}; choose from {', '.join(ROUTE_KINDS)}")
             path = self.planner.scenario(scenario, rng)
             self._route_xy = path.waypoints(ROUTE_SPACING_M)
         self.path = path

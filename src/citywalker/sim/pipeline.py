@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from citywalker.dataset.format import Intrinsics
+from citywalker.camera import Intrinsics
 from citywalker.sim.annotate import Annotator, WindowDepth
 from citywalker.sim.camera import intrinsics_of
 from citywalker.sim.config import SimConfig

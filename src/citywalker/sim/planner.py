@@ -15,10 +15,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from citywalker.config import ConfigError
 from citywalker.sim.world import World
 
 CORNERS = ("sw", "se", "ne", "nw")  # counter-clockwise around a block
-SCENARIOS = ("forward", "left", "right", "crossing", "crowd", "detour")
+ROUTE_KINDS = ("forward", "left", "right", "crossing", "crowd", "detour")  # what a route asks of the walker
 Node = tuple[int, int, str]
 
 
@@ -213,13 +214,13 @@ class RoutePlanner:
     # ------------------------------------------------------------------ scenario routes
     def scenario(self, name: str, rng: np.random.Generator) -> Path:
         """A 50–100 m route of the named scenario, drawn with `rng` (see module docstring)."""
-        if name not in SCENARIOS:
-            raise ValueError(f"unknown scenario {name!r}; choose from {', '.join(SCENARIOS)}")
+        if name not in ROUTE_KINDS:
+            raise ValueError(f"unknown scenario {name!r}; choose from {', '.join(ROUTE_KINDS)}")
         for _ in range(200):
             path = getattr(self, f"_{name}")(rng)
             if path is not None and 50.0 <= path.length <= 100.0 + 1e-6:
                 return path
-        raise RuntimeError(f"could not draw a {name!r} route in this city (blocks too small?)")
+        raise ConfigError(f"could not draw a {name!r} route in this city (blocks too small?)")
 
     def _side(self, rng: np.random.Generator, with_zone: bool | None = False) -> tuple[Node, Node]:
         """A random directed block side (a → b); with_zone picks sides with (True) or without (False) a zone."""
@@ -262,7 +263,7 @@ class RoutePlanner:
 
     def _detour(self, rng: np.random.Generator) -> Path | None:
         if not self.world.zones:
-            raise RuntimeError("this city has no construction zones (city.construction_zones = 0): no detour routes")
+            raise ConfigError("this city has no construction zones (city.construction_zones = 0): no detour routes")
         return self._forward(rng, with_zone=True)
 
     def _crowd(self, rng: np.random.Generator) -> Path | None:

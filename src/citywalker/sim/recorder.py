@@ -28,8 +28,10 @@ import numpy as np
 from tqdm import tqdm
 
 from citywalker.atomic import atomic_path, atomic_write_json, atomic_write_text
-from citywalker.config import to_dict
-from citywalker.dataset.format import ClipRecord, DatasetInfo, DatasetWriter, Intrinsics
+from citywalker.camera import Intrinsics
+from citywalker.config import ConfigError, to_dict
+from citywalker.dataset.format import ClipRecord, DatasetInfo, DatasetWriter
+from citywalker.progress import advance
 from citywalker.sim.annotate import Annotator
 from citywalker.sim.camera import camera_pose, intrinsics_of
 from citywalker.sim.config import CameraConfig, LookConfig, SimConfig
@@ -37,7 +39,7 @@ from citywalker.sim.crowd import Crowd, lerp_instances
 from citywalker.sim.drivers import CarDriver, HeadRig, PathFollower
 from citywalker.sim.gps import GpsModel, gps_csv
 from citywalker.sim.pipeline import VideoSpec, View, record_video, record_views
-from citywalker.sim.planner import SCENARIOS, Path, RoutePlanner
+from citywalker.sim.planner import ROUTE_KINDS, Path, RoutePlanner
 from citywalker.sim.renderer import Renderer
 from citywalker.sim.textures import load as load_textures
 from citywalker.sim.video_out import open_video
@@ -267,6 +269,7 @@ def record_walk_video(job: WalkJob, spec: dict[str, Any], progress: bool = True)
                 agent_xy = car.pos
             times.append(t)
             poses.append(pose)
+            advance(1)
             yield View(t, pose, people, True, np.array(agent_xy, dtype=np.float64))
 
     try:
@@ -292,15 +295,15 @@ def parse_splits(text: str, n_default: int | None) -> list[tuple[str, float]]:
     out = []
     for part in text.split(","):
         if "=" not in part:
-            raise ValueError(f"--splits {text!r}: expected name=amount pairs, e.g. train=0.8,test=0.2")
+            raise ConfigError(f"--splits {text!r}: expected name=amount pairs, e.g. train=0.8,test=0.2")
         name, val = part.split("=", 1)
         name = name.strip()
         if name not in ("train", "val", "test"):
-            raise ValueError(f"--splits: unknown split {name!r} (train, val, test)")
+            raise ConfigError(f"--splits: unknown split {name!r} (train, val, test)")
         try:
             out.append((name, float(val)))
         except ValueError:
-            raise ValueError(f"--splits: {val!r} is not a number") from None
+            raise ConfigError(f"--splits: {val!r} is not a number") from None
     return out
 
 
@@ -312,7 +315,7 @@ def assign_splits(n: int, splits: list[tuple[str, float]], seed: int) -> list[st
     else:
         counts = [int(a) for a in amounts]
     if sum(counts) > n:
-        raise ValueError(f"splits ask for {sum(counts)} clips but only {n} are recorded")
+        raise ConfigError(f"splits ask for {sum(counts)} clips but only {n} are recorded")
     names: list[str] = []
     for (name, _), c in zip(splits, counts, strict=True):
         names += [name] * c
@@ -333,7 +336,7 @@ class ExpertJob(VideoJob):
     speed_mps: float = 1.1
     clips_per_city: int = 6
     pedestrians: tuple[int, int] = (30, 200)
-    scenarios: tuple[str, ...] = SCENARIOS
+    scenarios: tuple[str, ...] = ROUTE_KINDS
     """route kinds, cycled over the clips (repeat a name to record more of it)"""
     push_every_s: float = 0.0
     """mean seconds between pushes off the path (`PathFollower`, DART-style noise injection); 0 = off"""
@@ -341,19 +344,19 @@ class ExpertJob(VideoJob):
     """largest sideways push, metres"""
     clearance_m: float = 0.5
     """metres the expert keeps from static obstacles (a construction zone); a policy learns a little less than
-    the expert's swerve, so a swerve that only just clears teaches one that does not (0.2 m: 0 of 3 zones passed)"""
+    the expert's swerve, so a swerve that only just clears teaches one that does not (docs/demo.md)"""
 
     def validate(self) -> None:
-        bad = [s for s in self.scenarios if s not in SCENARIOS]
+        bad = [s for s in self.scenarios if s not in ROUTE_KINDS]
         if bad or not self.scenarios:
-            raise ValueError(f"unknown scenario(s) {bad}; choose from {', '.join(SCENARIOS)}")
+            raise ConfigError(f"unknown scenario(s) {bad}; choose from {', '.join(ROUTE_KINDS)}")
         if min(self.push_every_s, self.push_m, self.clearance_m) < 0:
-            raise ValueError("push_every_s, push_m and clearance_m must be ≥ 0")
+            raise ConfigError("push_every_s, push_m and clearance_m must be ≥ 0")
         ratio = self.fps / self.pose_hz
         if abs(ratio - round(ratio)) > 1e-9 or ratio < 1:
-            raise ValueError(f"fps ({self.fps}) must be a whole multiple of the pose rate ({self.pose_hz} Hz)")
+            raise ConfigError(f"fps ({self.fps}) must be a whole multiple of the pose rate ({self.pose_hz} Hz)")
         if self.clips < 1:
-            raise ValueError("clips must be ≥ 1")
+            raise ConfigError("clips must be ≥ 1")
 
 
 def record_expert(job: ExpertJob, progress: bool = True) -> dict[str, Any]:
@@ -444,6 +447,7 @@ def _record_expert_clip(
                 pose_rows.append(pose)
             t_frames.append(t)
             frame_poses.append(pose)
+            advance(1)
             yield View(t, pose, people, pose_row, np.array(follower.pos, dtype=np.float64))
             i += 1
             if (follower.done and (i - 1) % every == 0) or t > timeout:  # end on a pose row

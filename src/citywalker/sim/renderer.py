@@ -18,10 +18,12 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from citywalker.dataset.format import Intrinsics
+from citywalker.camera import Intrinsics
+from citywalker.errors import MissingDependencyError
 from citywalker.sim.camera import FAR_M, NEAR_M, depth_from_buffer, gl_projection, world_to_camera
 from citywalker.sim.config import LookConfig
 from citywalker.sim.meshes import PED_FLOATS, STATIC_FLOATS, city_geometry, pedestrian_mesh
@@ -150,7 +152,7 @@ void main() {
 """
 
 
-class RendererUnavailable(RuntimeError):
+class RendererUnavailable(MissingDependencyError):
     """No OpenGL context could be created; the message says what is missing."""
 
 
@@ -415,17 +417,10 @@ class Renderer:
             )
         return self._fbos[key]
 
-    def render(
-        self,
-        pose: np.ndarray,
-        k: Intrinsics,
-        width: int,
-        height: int,
-        t: float = 0.0,
-        pedestrians: PedestrianInstances | None = None,
-    ) -> np.ndarray:
-        """RGB (height, width, 3) uint8 seen from camera-to-world `pose` (OpenCV axes) at simulated time t."""
-        self.submit(pose, k, width, height, t, pedestrians)
+    def render(self, *frame: Any, **named: Any) -> np.ndarray:
+        """RGB (height, width, 3) uint8 of the frame `submit(*frame, **named)` describes (camera-to-world pose,
+        OpenCV axes, intrinsics, size, simulated time, pedestrians), waited for."""
+        self.submit(*frame, **named)
         return self.read()
 
     def submit(

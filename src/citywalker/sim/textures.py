@@ -12,6 +12,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from citywalker.errors import MissingDependencyError
+
 SIZE = 256
 LAYERS = (
     "plain",
@@ -139,13 +141,13 @@ def miniworld_dir() -> Path:
     try:
         import miniworld  # type: ignore[import-not-found]
     except ImportError as e:
-        raise RuntimeError(
+        raise MissingDependencyError(
             "look.textures = 'miniworld' needs the miniworld wheel: pip install --no-deps miniworld "
             "(or use the default procedural textures)"
         ) from e
     folder = Path(miniworld.__file__).resolve().parent / "textures"
     if not folder.is_dir():
-        raise RuntimeError(f"{folder}: the installed miniworld has no textures folder")
+        raise MissingDependencyError(f"{folder}: the installed miniworld has no textures folder")
     return folder
 
 

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
-from citywalker.config import load_config
+from citywalker.config import ConfigError, load_config
 from citywalker.models.checkpoint import EncoderConfig
 from citywalker.models.citywalker import ModelConfig
 from citywalker.training.data import DataConfig, SyntheticConfig
@@ -51,9 +51,9 @@ class TrainerConfig:
 
     def validate(self) -> None:
         if self.max_epochs < 1 or self.devices < 1 or self.num_nodes < 1:
-            raise ValueError("max_epochs, devices and num_nodes must be ≥ 1")
+            raise ConfigError("max_epochs, devices and num_nodes must be ≥ 1")
         if self.log_every_n_steps < 1 or self.val_every_n_epochs < 1 or self.gradient_clip < 0:
-            raise ValueError("log_every_n_steps and val_every_n_epochs must be ≥ 1, gradient_clip ≥ 0")
+            raise ConfigError("log_every_n_steps and val_every_n_epochs must be ≥ 1, gradient_clip ≥ 0")
 
 
 @dataclass
@@ -64,7 +64,7 @@ class TrainConfig:
         output_dir: run folder: config.yaml, checkpoints/, logs/.
         model: the network's size (fine-tuning takes it from the starting checkpoint).
         encoder: the frozen image encoder whose cached features the run reads.
-        data: the datasets, splits, sampling and batching (`citywalker.dataset.datamodule.DataConfig`; its
+        data: the datasets, splits, sampling and batching (`citywalker.training.data.DataConfig`; its
             `features` follows the encoder).
         synthetic: train on the synthetic task instead of datasets (then `data.datasets` must be empty).
         loss: loss weights.
@@ -83,11 +83,11 @@ class TrainConfig:
 
     def validate(self) -> None:
         if self.synthetic is not None and self.data.datasets:
-            raise ValueError("give either data.datasets or synthetic, not both")
+            raise ConfigError("give either data.datasets or synthetic, not both")
         if self.synthetic is None and not self.data.datasets:
-            raise ValueError("data.datasets is empty: name the dataset folders to train on (or use synthetic)")
+            raise ConfigError("data.datasets is empty: name the dataset folders to train on (or use synthetic)")
         if self.data.inputs == "frames" and self.loss.feature and not self.data.future_frames:
-            raise ValueError("data.inputs 'frames' with the feature loss needs data.future_frames: true")
+            raise ConfigError("data.inputs 'frames' with the feature loss needs data.future_frames: true")
 
 
 def load_train_config(path: str | Path | None, overrides: list[str] | None = None) -> TrainConfig:

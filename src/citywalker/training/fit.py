@@ -8,9 +8,12 @@ same config, the result equals an uninterrupted run's.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import datetime
+import logging
 import os
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,8 +21,10 @@ import lightning as L
 import torch
 
 from citywalker.atomic import atomic_write_json
-from citywalker.config import git_revision, save_config, to_dict
-from citywalker.models.checkpoint import CheckpointError, read_checkpoint
+from citywalker.config import ConfigError, git_revision, save_config, to_dict
+from citywalker.models.checkpoint import CheckpointError, read_checkpoint, with_image
+from citywalker.provenance import Identity, claim, file_digest
+from citywalker.spec import PolicySpec
 from citywalker.training.config import TrainConfig
 from citywalker.training.data import build_datamodule, data_for_encoder
 from citywalker.training.module import CityWalkerLightning
@@ -32,6 +37,36 @@ class TrainResult:
     last_checkpoint: Path
     epochs: int
     steps: int
+
+
+# Lightning warnings that say nothing about a citywalker run: the run folder is checked by `train` itself (a fresh
+# one holds our config and logs before the first checkpoint), metrics are logged per epoch whatever the logging
+# interval, a resume into a new folder is how `--resume` works, and the pytree deprecation is Lightning's own.
+HARMLESS_WARNINGS = (
+    r"Checkpoint directory .* exists and is not empty",
+    r"The number of training batches .* is smaller than the logging interval",
+    r"The dirpath has changed from",
+    r"`isinstance\(treespec, LeafSpec\)` is deprecated",
+    r"The '\w+_dataloader' does not have many workers",
+    r"Total length of `\w+` across ranks is zero",  # a run without a validation split
+)
+
+
+@contextlib.contextmanager
+def quiet_lightning():
+    """Lightning without its start-up chatter (device lines, tips: INFO logs) and the warnings listed above."""
+    loggers = [logging.getLogger(n) for n in ("lightning.pytorch", "lightning.fabric", "pytorch_lightning")]
+    levels = [lg.level for lg in loggers]
+    with warnings.catch_warnings():
+        for pattern in HARMLESS_WARNINGS:
+            warnings.filterwarnings("ignore", message=pattern)
+        for lg in loggers:
+            lg.setLevel(logging.WARNING)
+        try:
+            yield
+        finally:
+            for lg, level in zip(loggers, levels, strict=True):
+                lg.setLevel(level)
 
 
 def resolve_precision(precision: str, accelerator: str) -> str:
@@ -82,14 +117,16 @@ class _WriteRunFiles(L.Callback):
         )
 
 
-def build_module(cfg: TrainConfig, encoder=None, with_encoder: bool = False) -> CityWalkerLightning:
-    """The LightningModule for `cfg` (the encoder is built to learn its key and feature size)."""
+def build_module(cfg: TrainConfig, spec: PolicySpec, encoder=None, with_encoder: bool = False) -> CityWalkerLightning:
+    """The LightningModule for `cfg` and the run's `spec` (the encoder is built to learn its key and feature size;
+    its preprocessing goes into the spec)."""
     enc = encoder if encoder is not None else cfg.encoder.build()
     return CityWalkerLightning(
         cfg.model,
         cfg.encoder,
         encoder_dim=enc.dim,
         encoder_key=enc.key,
+        spec=with_image(spec, enc),
         loss=cfg.loss,
         optim=cfg.optim,
         seed=cfg.trainer.seed,
@@ -99,8 +136,16 @@ def build_module(cfg: TrainConfig, encoder=None, with_encoder: bool = False) -> 
 
 
 def load_initial_weights(module: CityWalkerLightning, path: str | Path) -> None:
-    """Start from a policy checkpoint's network weights (fine-tuning); its model and encoder must match."""
+    """Start from a policy checkpoint's network weights (fine-tuning); its model, encoder, label rate, context and
+    horizon must match the run's."""
     ckpt = read_checkpoint(path)
+    old, new = ckpt.config.spec, module.spec
+    for name in ("label_rate_hz", "context", "horizon"):
+        if getattr(old, name) != getattr(new, name):
+            raise ConfigError(
+                f"{path}: trained with {name} = {getattr(old, name)}, but the fine-tuning data give "
+                f"{getattr(new, name)} (set data.samples.{name} to match)"
+            )
     if ckpt.config.model != module.model.cfg:
         raise CheckpointError(f"{path}: its model {ckpt.config.model} differs from the configured {module.model.cfg}")
     if ckpt.config.encoder_key != module.encoder_key:
@@ -119,8 +164,13 @@ def train(
     encoder=None,
     progress: bool = True,
 ) -> TrainResult:
-    """Train (or fine-tune with `init_from`, or continue with `resume`) and return where the results are."""
+    """Train (or fine-tune with `init_from`, or continue with `resume`) and return where the results are.
+
+    The run folder records what produced it (`identity.json`: the config without its bookkeeping fields, the
+    starting checkpoint's digest); a run or resume with other settings into the same folder is refused."""
     out = Path(cfg.output_dir)
+    if not is_launched_rank():
+        claim(out / "identity.json", run_identity(cfg, init_from), "use another output_dir for other settings")
     L.seed_everything(cfg.trainer.seed, workers=True, verbose=False)
     if encoder is None and init_from is not None:  # fine-tuning: the checkpoint's encoder, with its weights
         from citywalker.models.policy import load_policy
@@ -131,12 +181,14 @@ def train(
         cfg = dataclasses.replace(cfg, data=data_for_encoder(cfg.data, cfg.encoder.name, encoder.key))
     frames = cfg.synthetic is None and cfg.data.inputs == "frames"  # the reference's way: encoder in the loop
     stored = str(cfg.encoder.options.get("weights", "")).startswith("checkpoint:")  # saved with the network
-    module = build_module(cfg, encoder, with_encoder=frames or stored)
+    dm = datamodule or build_datamodule(
+        cfg.data, cfg.synthetic, cfg.encoder.name, encoder.key, encoder.dim, cfg.trainer.seed
+    )
+    if not callable(getattr(dm, "policy_spec", None)):
+        raise ConfigError(f"{type(dm).__name__}: a DataModule given to train() must say its policy_spec()")
+    module = build_module(cfg, dm.policy_spec(), encoder, with_encoder=frames or stored)
     if init_from is not None:
         load_initial_weights(module, init_from)
-    dm = datamodule or build_datamodule(
-        cfg.data, cfg.synthetic, cfg.encoder.name, module.encoder_key, module.model.encoder_dim, cfg.trainer.seed
-    )
     dm = SeededData(dm, cfg.trainer.seed)
     world = cfg.trainer.devices * cfg.trainer.num_nodes
     strategy = "auto"
@@ -153,29 +205,47 @@ def train(
         save_last=True,
         every_n_epochs=1,
     )
-    trainer = L.Trainer(
-        accelerator=cfg.trainer.accelerator,
-        devices=cfg.trainer.devices,
-        num_nodes=cfg.trainer.num_nodes,
-        strategy=strategy,
-        precision=resolve_precision(cfg.trainer.precision, cfg.trainer.accelerator),
-        max_epochs=cfg.trainer.max_epochs,
-        logger=_logger(cfg, out),
-        callbacks=[
-            ckpt_cb,
-            _WriteRunFiles(cfg, out, str(init_from) if init_from else None, str(resume) if resume else None),
-        ],
-        log_every_n_steps=cfg.trainer.log_every_n_steps,
-        check_val_every_n_epoch=cfg.trainer.val_every_n_epochs,
-        gradient_clip_val=cfg.trainer.gradient_clip or None,
-        num_sanity_val_steps=0,
-        use_distributed_sampler=False,  # SeededData shards the training order itself
-        enable_progress_bar=progress,
-        enable_model_summary=progress,
-        default_root_dir=str(out),
-    )
-    trainer.fit(module, datamodule=dm, ckpt_path=str(resume) if resume else None)
+    with quiet_lightning():
+        trainer = L.Trainer(
+            accelerator=cfg.trainer.accelerator,
+            devices=cfg.trainer.devices,
+            num_nodes=cfg.trainer.num_nodes,
+            strategy=strategy,
+            precision=resolve_precision(cfg.trainer.precision, cfg.trainer.accelerator),
+            max_epochs=cfg.trainer.max_epochs,
+            logger=_logger(cfg, out),
+            callbacks=[
+                ckpt_cb,
+                _WriteRunFiles(cfg, out, str(init_from) if init_from else None, str(resume) if resume else None),
+            ],
+            log_every_n_steps=cfg.trainer.log_every_n_steps,
+            check_val_every_n_epoch=cfg.trainer.val_every_n_epochs,
+            gradient_clip_val=cfg.trainer.gradient_clip or None,
+            num_sanity_val_steps=0,
+            use_distributed_sampler=False,  # SeededData shards the training order itself
+            enable_progress_bar=progress,
+            enable_model_summary=False,
+            default_root_dir=str(out),
+        )
+        if progress and trainer.is_global_zero:
+            n = sum(p.numel() for p in module.model.parameters())
+            m = module.model.cfg
+            print(
+                f"training {m.depth} × {m.width} network ({n / 1e6:.2f} M parameters) for {cfg.trainer.max_epochs} "
+                f"epochs → {out}",
+                flush=True,
+            )
+        trainer.fit(module, datamodule=dm, ckpt_path=str(resume) if resume else None)
     return TrainResult(out, out / "last.ckpt", trainer.current_epoch, trainer.global_step)
+
+
+def run_identity(cfg: TrainConfig, init_from: str | Path | None) -> Identity:
+    """What makes a run's results: its config (less the output folder and how it logs) and its starting weights."""
+    settings = to_dict(cfg)
+    settings.pop("output_dir")
+    for k in ("logger", "wandb_project", "log_every_n_steps"):
+        settings["trainer"].pop(k)
+    return Identity("training run", settings, {"init_from": file_digest(init_from)} if init_from else {})
 
 
 def is_launched_rank() -> bool:

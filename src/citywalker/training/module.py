@@ -24,6 +24,7 @@ import torch
 from citywalker.models.checkpoint import META_KEY, EncoderConfig, PolicyConfig, policy_meta
 from citywalker.models.citywalker import CityWalkerModel, ModelConfig
 from citywalker.models.encoders.base import FrameEncoder
+from citywalker.spec import PolicySpec
 from citywalker.training.losses import LossConfig, policy_losses
 from citywalker.training.sampling import mix_seed
 
@@ -58,6 +59,7 @@ class CityWalkerLightning(L.LightningModule):
         encoder_cfg: EncoderConfig,
         encoder_dim: int,
         encoder_key: str,
+        spec: PolicySpec,
         loss: LossConfig | None = None,
         optim: OptimConfig | None = None,
         seed: int = 0,
@@ -65,9 +67,10 @@ class CityWalkerLightning(L.LightningModule):
         encoder: FrameEncoder | None = None,
     ):
         super().__init__()
-        self.model = CityWalkerModel(model_cfg, encoder_dim)
+        self.model = CityWalkerModel(model_cfg, encoder_dim, spec.context, spec.horizon)
         self.encoder_cfg = encoder_cfg
         self.encoder_key = encoder_key
+        self.spec = spec
         self.loss_cfg = loss or LossConfig()
         self.optim_cfg = optim or OptimConfig()
         self.seed = seed
@@ -164,6 +167,7 @@ class CityWalkerLightning(L.LightningModule):
         from citywalker.config import git_revision
 
         return PolicyConfig(
+            spec=self.spec,
             model=self.model.cfg,
             encoder=self.encoder_cfg,
             encoder_dim=self.model.encoder_dim,

@@ -16,6 +16,8 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset
 
+from citywalker.spec import PolicySpec
+
 
 def _arc(v: np.ndarray, omega: np.ndarray, steps: int) -> np.ndarray:
     """Positions after 1..steps steps of an arc starting at the origin heading +y; (N, steps, 2)."""
@@ -74,6 +76,10 @@ class SyntheticDataModule(L.LightningDataModule):
     def __init__(self, n_train: int = 512, n_val: int = 128, dim: int = 32, batch_size: int = 32, seed: int = 0):
         super().__init__()
         self.n_train, self.n_val, self.dim, self.batch_size, self.seed = n_train, n_val, dim, batch_size, seed
+
+    def policy_spec(self) -> PolicySpec:
+        """The synthetic task's spec: the paper's settings, in step units with no metric step length behind them."""
+        return PolicySpec.reference()
 
     def setup(self, stage: str | None = None) -> None:
         self.train_set = SyntheticNavigation(self.n_train, self.dim, seed=self.seed)

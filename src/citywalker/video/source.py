@@ -22,14 +22,15 @@ from typing import Literal
 
 import numpy as np
 
-from citywalker.dataset.format import Intrinsics
+from citywalker.camera import Intrinsics
+from citywalker.errors import CitywalkerError
 
 IMAGE_EXTS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
 # Demuxers that read one picture: a still image given as a "video".
 STILL_FORMATS = ("image2", "png_pipe", "jpeg_pipe", "bmp_pipe", "webp_pipe", "tiff_pipe", "gif", "apng")
 
 
-class VideoError(ValueError):
+class VideoError(CitywalkerError, ValueError):
     """A source that cannot be read as frames; the message names the file and the problem in one line."""
 
 

@@ -15,8 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from citywalker.evaluation.detectors.base import (
-    PERSON,
-    TRAFFIC_LIGHT,
+    PERSONS_AND_LIGHTS,
     Detections,
     Detector,
     DetectorError,
@@ -29,12 +28,12 @@ TIME_TOLERANCE = 1e-3  # seconds: sample times are pose-row times, written with 
 @register_detector("annotations")
 class AnnotationLabeller(Detector):
     name = "annotations"
-    labels = frozenset({PERSON, TRAFFIC_LIGHT})
+    labels = PERSONS_AND_LIGHTS
     limits = "ground truth from the recorder's annotations (simulator): every person and light in view, no misses"
     needs_frames = False
 
     @dataclass
-    class Options:
+    class Config:
         min_height_px: float = 0.0
         """persons and lights whose box is shorter than this count as not in view (a detector's resolution)"""
 
@@ -42,11 +41,8 @@ class AnnotationLabeller(Detector):
             if self.min_height_px < 0:
                 raise ValueError("annotations: min_height_px must be ≥ 0")
 
-    def __init__(self, options: Options | None = None):
-        self.options = options or self.Options()
-
-    def describe(self) -> dict:
-        return {**super().describe(), "options": vars(self.options)}
+    def __init__(self, config: Config | None = None):
+        self.config = config or self.Config()
 
     def detect(self, frame: np.ndarray) -> Detections:
         raise DetectorError("the annotations labeller reads annotations/<clip>.jsonl, not pixels: use detect_clip")
@@ -67,7 +63,7 @@ class AnnotationLabeller(Detector):
             if best is None or abs(row_t[best] - t) > TIME_TOLERANCE:
                 raise DetectorError(f"{path}: no annotation row at t = {t:.6f} s")
             where = f"{path} t={t:.3f}"
-            out.append(to_detections(rows[order[best]], rec.width, rec.height, where, self.options.min_height_px))
+            out.append(to_detections(rows[order[best]], rec.width, rec.height, where, self.config.min_height_px))
         return out
 
 

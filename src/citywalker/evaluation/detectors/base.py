@@ -10,19 +10,22 @@ once and reused; optional dependencies are checked when one is built, with a mes
 
 from __future__ import annotations
 
-import dataclasses
-import typing
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
 
+from citywalker.config import to_dict
+from citywalker.errors import CitywalkerError
+from citywalker.registry import Registry
+
 PERSON = "person"
 TRAFFIC_LIGHT = "traffic_light"
+PERSONS_AND_LIGHTS = frozenset({PERSON, TRAFFIC_LIGHT})
 
 
-class DetectorError(RuntimeError):
+class DetectorError(CitywalkerError, RuntimeError):
     """A detector that cannot be built or run here (missing package, weights or model file, bad option)."""
 
 
@@ -71,12 +74,14 @@ class Detections:
 
 
 class Detector:
-    """Base class: subclasses set `name`, `labels`, `limits`, implement `detect`, and describe their model."""
+    """Base class: subclasses set `name`, `labels`, `limits`, implement `detect`, and describe their model; a
+    detector with settings has a `Config` dataclass and takes one in `__init__` (`self.config`)."""
 
     name: ClassVar[str] = "base"
     labels: ClassVar[frozenset[str]] = frozenset()
     limits: ClassVar[str] = ""
     needs_frames: ClassVar[bool] = True
+    config: Any = None
 
     def detect(self, frame: np.ndarray) -> Detections:
         """One RGB uint8 frame (H, W, 3) → its detections."""
@@ -84,7 +89,8 @@ class Detector:
 
     def describe(self) -> dict[str, Any]:
         """What produced the labels (name, model file, options) and what it cannot see: goes into every report."""
-        return {"name": self.name, "labels": sorted(self.labels), "limits": self.limits}
+        about = {"name": self.name, "labels": sorted(self.labels), "limits": self.limits}
+        return about if self.config is None else {**about, "options": to_dict(self.config)}
 
     def detect_clip(self, dataset, clip_id: str, times: Sequence[float]) -> list[Detections]:
         """Detections at each time (non-decreasing seconds in the clip's source), decoding the clip's frames."""
@@ -94,67 +100,30 @@ class Detector:
         return [self.detect(frame) for _, frame in read_frames_at(source, times)]
 
 
-DETECTORS: dict[str, type[Detector]] = {}
-_BUILTIN = ("hog", "opencv_dnn", "maskrcnn", "annotations")
+DETECTORS: Registry[Detector] = Registry(
+    "detector",
+    "citywalker.detectors",
+    [f"citywalker.evaluation.detectors.{m}" for m in ("hog", "opencv_dnn", "maskrcnn", "annotations")],
+)
 
 
-def register_detector(name: str) -> Callable[[type[Detector]], type[Detector]]:
-    def deco(cls: type[Detector]) -> type[Detector]:
-        DETECTORS[name] = cls
-        return cls
-
-    return deco
-
-
-def _load_builtin() -> None:
-    import importlib
-
-    for mod in _BUILTIN:
-        importlib.import_module(f"citywalker.evaluation.detectors.{mod}")
+def register_detector(name: str):
+    """Class decorator: register a `Detector` subclass (configured by its `Config` dataclass) under `name`."""
+    return DETECTORS.register(name)
 
 
 def detector_names() -> list[str]:
-    _load_builtin()
-    return sorted(DETECTORS)
+    return DETECTORS.names()
 
 
 def build_detector(name: str, **options: Any) -> Detector:
-    """Build a registered detector; options are the fields of its `Options` dataclass (strings are parsed).
+    """Build a registered detector; options are the fields of its `Config` dataclass (strings from a command line
+    are read as YAML scalars or lists).
 
-    Raises DetectorError when its package, weights or model file is missing, KeyError for an unknown name.
+    Raises a `CitywalkerError` (`DetectorError` for a missing package, weights or model file; `UnknownNameError`;
+    `ConfigError` for a bad option).
     """
-    _load_builtin()
-    if name not in DETECTORS:
-        raise KeyError(f"unknown detector {name!r}; known: {sorted(DETECTORS)}")
-    cls = DETECTORS[name]
-    opts_cls = getattr(cls, "Options", None)
-    if opts_cls is None:
-        if options:
-            raise DetectorError(f"detector {name!r} takes no options, got {sorted(options)}")
-        return cls()
-    return cls(parse_options(opts_cls, options, name))
-
-
-def parse_options(opts_cls: type, options: dict[str, Any], name: str):
-    """Options from keyword values (strings from the command line are read as YAML scalars/lists)."""
-    import yaml
-
-    fields = {f.name: f for f in dataclasses.fields(opts_cls)}
-    hints = typing.get_type_hints(opts_cls)
-    unknown = sorted(set(options) - set(fields))
-    if unknown:
-        raise DetectorError(f"detector {name!r}: unknown option(s) {unknown}; known: {sorted(fields)}")
-    kwargs = {}
-    for key, value in options.items():
-        if isinstance(value, str) and hints[key] is not str and hints[key] != (str | None):
-            value = yaml.safe_load(value)
-        if isinstance(value, list):
-            value = tuple(value)
-        kwargs[key] = value
-    try:
-        return opts_cls(**kwargs)
-    except (TypeError, ValueError) as e:
-        raise DetectorError(f"detector {name!r}: {e}") from e
+    return DETECTORS.build(name, options, parse_strings=True)
 
 
 def parse_option_strings(items: Sequence[str]) -> dict[str, str]:

@@ -29,7 +29,7 @@ class HogDetector(Detector):
     )
 
     @dataclass
-    class Options:
+    class Config:
         upscale: float = 1.5
         """resize frames by this factor first, so smaller (farther) people reach the 64×128 window"""
         win_stride: int = 8
@@ -41,17 +41,17 @@ class HogDetector(Detector):
             if self.upscale <= 0 or self.scale <= 1.0 or self.win_stride <= 0 or self.win_stride % 8:
                 raise ValueError("hog: need upscale > 0, scale > 1 and win_stride a positive multiple of 8")
 
-    def __init__(self, options: Options | None = None):
-        self.options = options or self.Options()
+    def __init__(self, config: Config | None = None):
+        self.config = config or self.Config()
         self._hog = cv2.HOGDescriptor()
         self._hog.setSVMDetector(cv2.HOGDescriptor_getDefaultPeopleDetector())
 
     def describe(self) -> dict:
-        return {**super().describe(), "options": vars(self.options), "opencv": cv2.__version__}
+        return {**super().describe(), "opencv": cv2.__version__}
 
     def detect(self, frame: np.ndarray) -> Detections:
         h, w = frame.shape[:2]
-        o = self.options
+        o = self.config
         img = frame if o.upscale == 1.0 else cv2.resize(frame, (round(w * o.upscale), round(h * o.upscale)))
         gray = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY) if img.ndim == 3 else img
         if gray.shape[0] < WINDOW[1] or gray.shape[1] < WINDOW[0]:

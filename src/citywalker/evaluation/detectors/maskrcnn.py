@@ -14,8 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from citywalker.evaluation.detectors.base import (
-    PERSON,
-    TRAFFIC_LIGHT,
+    PERSONS_AND_LIGHTS,
     Detections,
     Detector,
     DetectorError,
@@ -36,18 +35,18 @@ def unavailable_reason() -> str | None:
 @register_detector("maskrcnn")
 class MaskRcnnDetector(Detector):
     name = "maskrcnn"
-    labels = frozenset({PERSON, TRAFFIC_LIGHT})
+    labels = PERSONS_AND_LIGHTS
     limits = "torchvision Mask R-CNN ResNet-50 FPN (COCO), the paper's detector; slow on CPU (seconds per frame)"
 
     @dataclass
-    class Options:
+    class Config:
         weights: str | None = None
         """the state-dict file of maskrcnn_resnet50_fpn (COCO); default: torchvision's file in the torch hub cache"""
         min_score: float = 0.05
         """detections below this score are dropped before the scenario thresholds apply"""
 
-    def __init__(self, options: Options | None = None):
-        self.options = options or self.Options()
+    def __init__(self, config: Config | None = None):
+        self.config = config or self.Config()
         reason = unavailable_reason()
         if reason:
             raise DetectorError(reason)
@@ -55,8 +54,8 @@ class MaskRcnnDetector(Detector):
         from torchvision.models.detection import maskrcnn_resnet50_fpn
 
         path = (
-            Path(self.options.weights)
-            if self.options.weights
+            Path(self.config.weights)
+            if self.config.weights
             else Path(torch.hub.get_dir()) / "checkpoints" / WEIGHTS_FILE
         )
         if not path.is_file():
@@ -83,5 +82,5 @@ class MaskRcnnDetector(Detector):
         scores = out["scores"].numpy().astype(np.float64)
         labels = out["labels"].numpy()
         return Detections.from_classes(
-            w, h, boxes, scores, labels, [COCO_PERSON], [COCO_TRAFFIC_LIGHT], self.options.min_score
+            w, h, boxes, scores, labels, [COCO_PERSON], [COCO_TRAFFIC_LIGHT], self.config.min_score
         )

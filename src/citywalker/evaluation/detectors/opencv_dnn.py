@@ -16,8 +16,7 @@ import cv2
 import numpy as np
 
 from citywalker.evaluation.detectors.base import (
-    PERSON,
-    TRAFFIC_LIGHT,
+    PERSONS_AND_LIGHTS,
     Detections,
     Detector,
     DetectorError,
@@ -28,14 +27,14 @@ from citywalker.evaluation.detectors.base import (
 @register_detector("opencv-dnn")
 class OpenCvDnnDetector(Detector):
     name = "opencv-dnn"
-    labels = frozenset({PERSON, TRAFFIC_LIGHT})
+    labels = PERSONS_AND_LIGHTS
     limits = (
         "OpenCV-DNN SSD-layout detector from a user-given model file: accuracy is that model's (SSD-MobileNet "
         "misses small, distant traffic lights and people at 300×300 input)"
     )
 
     @dataclass
-    class Options:
+    class Config:
         model: str = ""
         """the network file (.pb, .onnx, .caffemodel, …)"""
         config: str | None = None
@@ -61,20 +60,20 @@ class OpenCvDnnDetector(Detector):
             self.person_ids = tuple(int(v) for v in self.person_ids)
             self.light_ids = tuple(int(v) for v in self.light_ids)
 
-    def __init__(self, options: Options):
-        self.options = options
-        model = Path(options.model)
+    def __init__(self, config: Config):
+        self.config = config
+        model = Path(config.model)
         if not model.is_file():
             raise DetectorError(f"{model}: detector model file not found")
-        if options.config is not None and not Path(options.config).is_file():
-            raise DetectorError(f"{options.config}: detector config file not found")
+        if config.config is not None and not Path(config.config).is_file():
+            raise DetectorError(f"{config.config}: detector config file not found")
         try:
-            self._net = cv2.dnn.readNet(str(model), options.config or "")
+            self._net = cv2.dnn.readNet(str(model), config.config or "")
         except cv2.error as e:
             raise DetectorError(f"{model}: OpenCV cannot read this network: {str(e).strip().splitlines()[-1]}") from e
 
     def describe(self) -> dict:
-        o = self.options
+        o = self.config
         return {
             **super().describe(),
             "model": Path(o.model).name,
@@ -87,7 +86,7 @@ class OpenCvDnnDetector(Detector):
 
     def detect(self, frame: np.ndarray) -> Detections:
         h, w = frame.shape[:2]
-        o = self.options
+        o = self.config
         # frames are RGB already: no channel swap
         blob = cv2.dnn.blobFromImage(frame, o.scale, o.size, o.mean, swapRB=False, crop=False)
         self._net.setInput(blob)

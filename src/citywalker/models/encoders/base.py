@@ -10,11 +10,12 @@ from __future__ import annotations
 
 import hashlib
 import json
-from collections.abc import Callable
 from typing import Any
 
 import torch
 from torch import nn
+
+from citywalker.registry import Registry
 
 
 class FrameEncoder(nn.Module):
@@ -48,37 +49,20 @@ class FrameEncoder(nn.Module):
         return self.encode(self.preprocess(frames.float())).float()
 
 
-ENCODERS: dict[str, Callable[..., FrameEncoder]] = {}
+ENCODERS: Registry[FrameEncoder] = Registry(
+    "encoder", "citywalker.encoders", [f"citywalker.models.encoders.{m}" for m in ("tiny", "efficientnet", "dinov2")]
+)
 
 
-def register_encoder(*names: str) -> Callable[[Callable[..., FrameEncoder]], Callable[..., FrameEncoder]]:
-    def deco(factory: Callable[..., FrameEncoder]) -> Callable[..., FrameEncoder]:
-        for n in names:
-            ENCODERS[n] = factory
-        return factory
-
-    return deco
+def register_encoder(name: str, *, config: type | None = None, **presets: Any):
+    """Decorator: register an encoder class (taking its config dataclass) under `name`; see `citywalker.registry`."""
+    return ENCODERS.register(name, config=config, **presets)
 
 
-def build_encoder(name: str, **kwargs: Any) -> FrameEncoder:
-    """Build a registered encoder by name, frozen and in eval mode."""
-    _load_builtin()
-    if name not in ENCODERS:
-        raise KeyError(f"unknown encoder {name!r}; known: {sorted(ENCODERS)}")
-    enc = ENCODERS[name](**kwargs)
+def build_encoder(name: str, **options: Any) -> FrameEncoder:
+    """Build a registered encoder by name from its config's fields, frozen and in eval mode."""
+    enc = ENCODERS.build(name, options)
     enc.eval()
     for p in enc.parameters():
         p.requires_grad_(False)
     return enc
-
-
-def _load_builtin() -> None:
-    """Import the built-in encoder files so they register themselves."""
-    import importlib
-
-    for mod in ("tiny", "efficientnet", "dinov2"):
-        try:
-            importlib.import_module(f"citywalker.models.encoders.{mod}")
-        except ModuleNotFoundError as e:
-            if e.name != f"citywalker.models.encoders.{mod}":
-                raise

@@ -25,13 +25,14 @@ from __future__ import annotations
 import hashlib
 import math
 import types
-from functools import partial
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
 import torch
 import torch.nn.functional as F
 
+from citywalker.errors import MissingDependencyError
 from citywalker.models.encoders import preprocess as pp
 from citywalker.models.encoders.base import FrameEncoder, register_encoder
 
@@ -104,6 +105,31 @@ def _fingerprint(folder: Path) -> str:
     return h.hexdigest()[:16]
 
 
+@dataclass
+class DinoV2Config:
+    """Attributes:
+    variant: `small`, `base`, `large` or `giant` (fixed by the registered name `dinov2-<variant>`).
+    weights: hub id or local directory (default: the variant's hub id), `random`, or `checkpoint:<digest>`.
+    crop: centre crop (height, width) in source pixels (default: the paper's 350×630 of 360×640 video).
+    resize: (height, width) after the crop (None = keep).
+    local_files_only: refuse downloads (the hub id must be in the local cache).
+    seed: draws the weights of `weights="random"`.
+    pos_embed: how position embeddings are resampled: `transformers` or `hub` (see the module docstring).
+    """
+
+    variant: Literal["small", "base", "large", "giant"] = "base"
+    weights: str | None = None
+    crop: tuple[int, int] | None = VIDEO_CROP
+    resize: tuple[int, int] | None = None
+    local_files_only: bool = False
+    seed: int = 0
+    pos_embed: Literal["transformers", "hub"] = "transformers"
+
+
+@register_encoder("dinov2-small", config=DinoV2Config, variant="small")
+@register_encoder("dinov2-base", config=DinoV2Config, variant="base")
+@register_encoder("dinov2-large", config=DinoV2Config, variant="large")
+@register_encoder("dinov2-giant", config=DinoV2Config, variant="giant")
 class DinoV2Encoder(FrameEncoder):
     """(B, 3, H, W) RGB in [0, 1] → (B, hidden) class token after the final layer norm.
 
@@ -111,27 +137,19 @@ class DinoV2Encoder(FrameEncoder):
     The `transformers` model is `self.model` (a `Dinov2Model`), e.g. for loading other checkpoints into it.
     """
 
-    def __init__(
-        self,
-        variant: str = "base",
-        weights: str | None = None,
-        crop: tuple[int, int] | None = VIDEO_CROP,
-        resize: tuple[int, int] | None = None,
-        local_files_only: bool = False,
-        seed: int = 0,
-        pos_embed: Literal["transformers", "hub"] = "transformers",
-    ):
+    def __init__(self, config: DinoV2Config | None = None):
         super().__init__()
-        if variant not in HUB_IDS:
-            raise ValueError(f"unknown DINOv2 variant {variant!r}; known: {sorted(HUB_IDS)}")
+        self.config = c = config or DinoV2Config()
+        variant, weights, crop, resize = c.variant, c.weights, c.crop, c.resize
+        local_files_only, seed, pos_embed = c.local_files_only, c.seed, c.pos_embed
         try:
             from transformers import Dinov2Model
         except ModuleNotFoundError:
-            raise RuntimeError("DINOv2 encoders need transformers (pip install citywalker installs it)") from None
+            raise MissingDependencyError(
+                "DINOv2 encoders need transformers (pip install citywalker installs it)"
+            ) from None
         self.name = f"dinov2-{variant}"
         self.crop, self.resize = pp.as_pair(crop), pp.as_pair(resize)
-        if pos_embed not in ("transformers", "hub"):
-            raise ValueError(f"pos_embed must be 'transformers' or 'hub', got {pos_embed!r}")
         self.pos_embed = pos_embed
         source = weights or HUB_IDS[variant]
         local = Path(source).expanduser()
@@ -150,7 +168,7 @@ class DinoV2Encoder(FrameEncoder):
                 self.model = Dinov2Model.from_pretrained(source, local_files_only=local_files_only)
                 self.weights_id = {"hub": source, "revision": getattr(self.model.config, "_commit_hash", None)}
         except OSError as e:
-            raise RuntimeError(
+            raise MissingDependencyError(
                 f"{self.name}: cannot load weights from {source!r} ({' '.join(str(e).split())[:300]}); give a hub id "
                 "reachable from this machine or a local directory saved with Dinov2Model.save_pretrained"
             ) from None
@@ -189,7 +207,3 @@ class DinoV2Encoder(FrameEncoder):
             "std": list(pp.IMAGENET_STD),
             "token": "cls",
         } | ({"pos_embed": "hub"} if self.pos_embed == "hub" else {})
-
-
-for _variant in HUB_IDS:
-    register_encoder(f"dinov2-{_variant}")(partial(DinoV2Encoder, _variant))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import torch
@@ -11,13 +12,32 @@ from torch import nn
 from citywalker.models.encoders.base import FrameEncoder, register_encoder
 
 
-@register_encoder("tiny")
+@dataclass
+class TinyConfig:
+    """Attributes:
+    dim: feature size D.
+    size: frames are resized to size × size first.
+    seed: draws the random weights.
+    """
+
+    dim: int = 32
+    size: int = 64
+    seed: int = 0
+
+    def validate(self) -> None:
+        if self.dim < 1 or self.size < 8:
+            raise ValueError(f"tiny: need dim ≥ 1 and size ≥ 8, got {self.dim}, {self.size}")
+
+
+@register_encoder("tiny", config=TinyConfig)
 class TinyEncoder(FrameEncoder):
     name = "tiny"
 
-    def __init__(self, dim: int = 32, size: int = 64, seed: int = 0):
+    def __init__(self, config: TinyConfig | None = None):
         super().__init__()
-        self.dim, self.size, self.seed = dim, size, seed
+        self.config = config or TinyConfig()
+        dim, seed = self.config.dim, self.config.seed
+        self.dim, self.size, self.seed = dim, self.config.size, seed
         g = torch.Generator().manual_seed(seed)
         self.conv1 = nn.Conv2d(3, 16, 5, stride=2, padding=2)
         self.conv2 = nn.Conv2d(16, dim, 3, stride=2, padding=1)

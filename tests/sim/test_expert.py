@@ -78,7 +78,9 @@ def test_pushes_need_an_rng():
 def test_pedestrians_keep_clear_of_a_robot_that_does_not_dodge():
     """Routes of the closed-loop city where pedestrians overtaking from behind (right, crossing) or coming head-on
     (crowd) ran into the straight-to-target robot, which never dodges: with the berth nobody touches it."""
-    from citywalker.deploy.closed_loop import ClosedLoopConfig, sim_config
+    import dataclasses
+
+    from citywalker.deploy.closed_loop import ClosedLoopConfig
     from citywalker.deploy.controller import Controller
     from citywalker.deploy.fusion import build_estimator
     from citywalker.deploy.navigator import StraightPlanner
@@ -87,7 +89,7 @@ def test_pedestrians_keep_clear_of_a_robot_that_does_not_dodge():
     from citywalker.deploy.runtime import Runtime
     from citywalker.sim.env import Env
 
-    env = Env(sim_config(ClosedLoopConfig(city_seed=777), 0.0), render=False)
+    env = Env(dataclasses.replace(ClosedLoopConfig().robot_at(0.0).sim, seed=777), render=False)
     robot = SimRobot(env)
     for scenario, seed in (("right", 2), ("crossing", 3), ("crowd", 17)):
         robot.reset(seed=seed, scenario=scenario)

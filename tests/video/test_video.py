@@ -7,10 +7,10 @@ from fractions import Fraction
 
 import numpy as np
 import pytest
-from media import frame_index, write_audio_only, write_video
 
-from citywalker.dataset.format import Intrinsics
+from citywalker.camera import Intrinsics
 from citywalker.video import VideoError, probe, read_frames_at, sample_frames, sample_times
+from media import frame_index, write_audio_only, write_video
 
 
 def expected_index(pts: np.ndarray, t: float) -> int:

@@ -7,7 +7,6 @@ import pytest
 import torch
 
 from citywalker.models.encoders import ENCODERS, build_encoder
-from citywalker.models.encoders.base import _load_builtin
 from citywalker.models.encoders.preprocess import center_crop, resize
 
 
@@ -35,12 +34,11 @@ def offline_kwargs(name: str, tiny_dinov2) -> dict:
 
 
 def test_every_registered_encoder_runs_offline(tiny_dinov2):
-    _load_builtin()
     assert {"tiny", "efficientnet-lite0", "dinov2-small", "dinov2-base", "dinov2-large", "dinov2-giant"} <= set(
-        ENCODERS
+        ENCODERS.names()
     )
     frames = torch.rand(2, 3, 36, 64)
-    for name in sorted(ENCODERS):
+    for name in ENCODERS.names():
         enc = build_encoder(name, **offline_kwargs(name, tiny_dinov2))
         out = enc(frames)
         assert out.shape == (2, enc.dim) and out.dtype == torch.float32 and torch.isfinite(out).all(), name

@@ -1,14 +1,12 @@
-"""The feature cache: every pose row of every ok clip encoded once by a frozen encoder.
+"""The `features` job: every pose row of every ok clip encoded once by a frozen encoder, into the feature cache.
 
-`features/<encoder.key>/<clip>.npy` float16 [T, D] holds one row per row of `poses/<clip>.tum` (the frame shown
-at that row's time); `features/<key>/encoder.json` describes the encoder (name, dim, `describe()`), so a cache is
-never mistaken for another: the key hashes the weights and the preprocessing. Each clip's file is renamed into
-place when whole, so an interrupted run resumes with the clips that are missing.
+Where the features go and how they are named is `citywalker.dataset.feature_cache`. Each clip's file is renamed
+into place when whole, so an interrupted run resumes with the clips that are missing; one bad clip is reported and
+the others finish. `engine="ray"` encodes one clip per Ray task (extra `ray`), each worker building its own encoder.
 """
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -18,10 +16,16 @@ from typing import Any
 import numpy as np
 import torch
 
-from citywalker import __version__
-from citywalker.atomic import atomic_path, atomic_write_json
+from citywalker.dataset.feature_cache import (
+    cache_dir,
+    clip_done,
+    encoder_record,
+    write_clip_features,
+    write_encoder_json,
+)
 from citywalker.dataset.format import Dataset, DatasetError
 from citywalker.dataset.frames import read_frames
+from citywalker.errors import MissingDependencyError
 from citywalker.models.encoders import FrameEncoder, build_encoder
 
 
@@ -49,33 +53,6 @@ class CacheSummary:
             f"failed; {self.frames} frames at {self.frames_per_s:.1f} frames/s → {self.directory} "
             f"({self.seconds:.1f} s)"
         )
-
-
-def cache_dir(dataset: Dataset, key: str) -> Path:
-    return dataset.root / "features" / key
-
-
-def encoder_record(encoder: FrameEncoder) -> dict[str, Any]:
-    """The contents of `encoder.json`."""
-    return {
-        "key": encoder.key,
-        "name": encoder.name,
-        "dim": int(encoder.dim),
-        "describe": encoder.describe(),
-        "creator": f"citywalker {__version__}",
-    }
-
-
-def clip_done(dataset: Dataset, key: str, clip_id: str, n_rows: int) -> bool:
-    """A clip's features are done when the file exists and holds one row per pose row."""
-    p = cache_dir(dataset, key) / f"{clip_id}.npy"
-    if not p.exists():
-        return False
-    try:
-        arr = np.load(p, mmap_mode="r")
-    except (OSError, ValueError):
-        return False
-    return arr.ndim == 2 and arr.shape[0] == n_rows
 
 
 def encode_clip(
@@ -111,23 +88,6 @@ def encode_clip(
     return out
 
 
-def write_clip_features(dataset: Dataset, key: str, clip_id: str, feats: np.ndarray) -> None:
-    with atomic_path(cache_dir(dataset, key) / f"{clip_id}.npy") as tmp:
-        np.save(tmp, feats)
-
-
-def _write_encoder_json(dataset: Dataset, record: dict[str, Any]) -> None:
-    p = cache_dir(dataset, record["key"]) / "encoder.json"
-    if p.exists():
-        try:
-            old = json.loads(p.read_text())
-        except (OSError, json.JSONDecodeError):
-            old = None
-        if old is not None and old.get("describe") == record["describe"]:
-            return
-    atomic_write_json(p, record)
-
-
 def cache_features(
     dataset: Dataset | str | Path,
     encoder: str,
@@ -153,7 +113,7 @@ def cache_features(
     enc = build_encoder(encoder, **kwargs)
     record = encoder_record(enc)
     summary = CacheSummary(key=enc.key, directory=cache_dir(ds, enc.key))
-    _write_encoder_json(ds, record)
+    write_encoder_json(ds, record)
     ids = clips if clips is not None else [r.id for r in ds.records(status="ok")]
     todo: list[tuple[str, int]] = []
     for cid in sorted(ids):
@@ -193,7 +153,7 @@ def _require_ray():
     try:
         import ray
     except ModuleNotFoundError:
-        raise RuntimeError("engine 'ray' needs Ray: pip install 'citywalker[ray]'") from None
+        raise MissingDependencyError("engine 'ray' needs Ray: pip install 'citywalker[ray]'") from None
     return ray
 
 

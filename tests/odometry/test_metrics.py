@@ -101,8 +101,8 @@ def _evo_numbers(est: Trajectory, gt: Trajectory) -> dict[str, float]:
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_agrees_with_evo(seed):
-    pytest.importorskip("evo")
+def test_agrees_with_evo(seed, require):
+    require.module("evo")
     gt = wiggly_trajectory(seed=seed)
     est = noisy_similar(gt, seed=seed + 10)
     ours = evaluate(est, gt).to_dict()

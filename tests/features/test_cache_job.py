@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from citywalker.cli import main
-from citywalker.dataset.features import cache_features
 from citywalker.dataset.format import Dataset
+from citywalker.features import cache_features
 from citywalker.models.encoders import build_encoder
 from citywalker.trajectory import Trajectory
 
@@ -66,7 +66,7 @@ def test_changed_crop_is_a_new_cache(clips_dataset, pyav_frames):
 
 def test_failed_clip_is_reported_and_others_finish(clips_dataset, pyav_frames, monkeypatch):
     ds, _ = clips_dataset
-    import citywalker.dataset.features as features
+    import citywalker.features.job as features
 
     real = features.read_frames
 
@@ -86,7 +86,7 @@ def test_commands(clips_dataset, pyav_frames, capsys):
     out = capsys.readouterr().out.strip().splitlines()[-1]
     assert out.startswith("features: 3 clips encoded, 0 already done, 0 failed; 183 frames")
     assert main(["features", str(ds.root), "--encoder", "tiny", "--crop", "10", "10"]) == 2
-    assert "does not take" in capsys.readouterr().err
+    assert "tiny: unknown key(s) ['crop']" in capsys.readouterr().err
     assert main(["features", str(ds.root), "--encoder", "nope"]) == 2
     assert main(["features", str(ds.root), "--encoder", "tiny", "--engine", "ray"]) in (0, 2)
     # eval sets: only splits with clips; drawn once, kept on a second run, refused with another seed

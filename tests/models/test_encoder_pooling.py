@@ -6,15 +6,13 @@ from __future__ import annotations
 import pytest
 import torch
 
+from citywalker.config import ConfigError
 from citywalker.models.encoders.base import build_encoder
 
 
 @pytest.fixture(scope="module")
 def encoders():
-    try:
-        return build_encoder("efficientnet-lite0"), build_encoder("efficientnet-lite0-grid3")
-    except RuntimeError as e:  # the weights package is an install requirement; say so rather than fail oddly
-        pytest.skip(str(e))
+    return build_encoder("efficientnet-lite0"), build_encoder("efficientnet-lite0-grid3")
 
 
 def test_grid3_cells_are_the_averages_of_the_thirds_of_the_feature_map(encoders):
@@ -36,8 +34,10 @@ def test_grid3_has_its_own_cache_key_and_the_average_keeps_its_old_one(encoders)
     avg, grid = encoders
     assert avg.key == "efficientnet-lite0-91dcf3c942"  # caches written before the pool option stay valid
     assert grid.key.startswith("efficientnet-lite0-grid3-") and grid.key != avg.key
-    with pytest.raises(ValueError, match="pool"):
-        type(avg)(pool="max")
+    with pytest.raises(ConfigError, match="pool"):
+        build_encoder("efficientnet-lite0", pool="max")
+    with pytest.raises(ConfigError, match="fixes"):  # a variant's name fixes its pooling
+        build_encoder("efficientnet-lite0-mid", pool="avg")
 
 
 def test_mid_cells_are_averages_of_block_10s_output_seen_by_a_hook(encoders):

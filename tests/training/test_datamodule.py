@@ -6,12 +6,13 @@ import numpy as np
 import pytest
 import torch
 
-from citywalker.dataset.datamodule import CityWalkDataModule, DataConfig, SampleDataset, resolve_feature_key
 from citywalker.dataset.evalset import EvalSet, eval_set_path
-from citywalker.dataset.features import cache_features
+from citywalker.dataset.feature_cache import resolve_feature_key
 from citywalker.dataset.format import Dataset, DatasetError
 from citywalker.dataset.samples import SampleConfig, SampleIndex, build_eval_set
+from citywalker.features import cache_features
 from citywalker.models.encoders import build_encoder
+from citywalker.training.data import CityWalkDataModule, DataConfig, SampleDataset
 from citywalker.trajectory import Trajectory
 
 
@@ -72,7 +73,6 @@ def test_frame_items_decode_the_frames_at_the_pose_times(video_dataset, pyav_fra
 
 
 def test_frames_through_citywalker_video(video_dataset):
-    pytest.importorskip("citywalker.video")
     ds, frames = video_dataset
     es = build_eval_set(ds, "val", seed=0, config=SampleConfig())
     item = SampleDataset(ds, es, inputs="frames")[0]
