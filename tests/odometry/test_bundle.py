@@ -5,12 +5,14 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from citywalker.camera import Intrinsics
 from citywalker.odometry.bundle import bundle_adjust
 
 
 def test_bundle_adjustment_recovers_perturbed_cameras():
     rng = np.random.default_rng(0)
-    k = np.array([[500, 0, 320], [0, 500, 180], [0, 0, 1.0]])
+    cam = Intrinsics(500, 500, 320, 180)
+    k = cam.matrix()
     pts = rng.uniform([-5, -2, 5], [5, 2, 20], (300, 3))
     cams = []
     for i in range(6):
@@ -30,7 +32,8 @@ def test_bundle_adjustment_recovers_perturbed_cameras():
         noisy[c, :, :3] = cv2.Rodrigues(rng.normal(0, 0.01, 3))[0] @ noisy[c, :, :3]
         noisy[c, :, 3] += rng.normal(0, 0.05, 3)
     start = np.abs(noisy - cams).max()
-    out, _, err = bundle_adjust(noisy, pts + rng.normal(0, 0.1, pts.shape), ci, pi, uv, k, n_fixed=2, iterations=8)
+    a = bundle_adjust(noisy, pts + rng.normal(0, 0.1, pts.shape), ci, pi, uv, cam, n_fixed=2, iterations=8)
+    out, err = a.cams, a.residuals
     assert np.abs(out - cams).max() < start / 5
     assert np.median(err) < 0.6  # the noise level (0.3 px per axis)
     assert np.array_equal(out[:2], cams[:2])  # fixed cameras stay

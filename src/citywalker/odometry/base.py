@@ -35,6 +35,9 @@ class ClipSpan:
     source: Path
     t_start: float
     t_end: float
+    calibrate: tuple[str, ...] = ()
+    """intrinsics to estimate from the images ('f', 'k1', 'k2': what the source does not state, or all of them
+    with `--calibrate always`); a backend that cannot leaves "calibration" out of its stats"""
 
 
 @dataclass

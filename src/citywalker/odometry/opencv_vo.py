@@ -27,7 +27,7 @@ parabola through the best three (`calibrate_k1`).
 from __future__ import annotations
 
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import cv2
@@ -35,7 +35,7 @@ import numpy as np
 
 from citywalker.camera import Intrinsics
 from citywalker.odometry.base import ClipSpan, OdometryBackend, OdometryResult, TrackedSegment, register_backend
-from citywalker.odometry.bundle import bundle_adjust
+from citywalker.odometry.bundle import INTRINSIC_DIMS, Adjustment, IntrinsicsPrior, bundle_adjust
 
 # the two fixed keyframes of a sliding adjustment window must be at least this share of its extent apart
 MIN_FIXED_BASELINE = 0.05
@@ -80,14 +80,22 @@ class OpenCVVOConfig:
         ba_window: keyframes refined together by bundle adjustment at each new keyframe (< 3: off); the oldest
             two stay fixed. 6 costs ~25 % of the backend's time at 640 px, 5 Hz.
         ba_iterations: most Levenberg–Marquardt steps per adjustment (it stops earlier once a step gains < 0.3 %).
-        k1: radial distortion of the frames (OpenCV k1 in normalised coordinates), when known; the start of the
-            estimate when `calibrate_k1`.
-        calibrate_k1: estimate k1 on each segment (carried on to the next segment of the clip as its start).
-        calib_keyframes: the keyframe of a segment at which k1 is estimated, over all keyframes so far.
-        calib_step: spacing of the five k1 values tried (so ±2 steps around the start are searched).
-        calib_iterations: most Levenberg–Marquardt steps per adjustment while estimating k1.
-        calib_min_gain: the estimate replaces the start only when it lowers the cost by this fraction; where k1 is
-            barely observable the start is kept.
+        calib_min_keyframes: a segment's first self-calibration runs once it has this many keyframes.
+        calib_window: keyframes (the latest ones) a self-calibration adjusts together with the intrinsics.
+        calib_iterations: most Levenberg–Marquardt steps per self-calibration.
+        calib_rotation_gain: a calibration window whose keyframes' viewing directions span this many times the
+            angle of the last run's window is worth a new run (rotation is what makes the focal length
+            observable); so is a window that doubled since the last run (while windows grow to `calib_window`),
+            and the last window of a segment.
+        focal_prior: standard deviation of the prior on the focal length, log units (0.5: a factor of 1.65),
+            around the default or given one.
+        k1_prior, k2_prior, k3_prior: standard deviations of the priors on the radial terms (normalised units),
+            around 0 or the given values.
+        min_confidence: a focal length is estimated only when it is this sure: 1 − posterior std / prior std
+            (the share of the prior's uncertainty the images removed); else the start value stays (a fallback).
+        distortion_significance: a radial term is estimated only when it moved this many posterior standard
+            deviations from its start (so k2 and k3 are used where they pay); else it stays at its start.
+        calib_points: map points (evenly spread) a self-calibration adjusts; the rest are refined after it.
         seed: OpenCV's random seed for RANSAC, set at the start of every clip (reproducible poses).
         max_width: frames wider than this are scaled down first.
     """
@@ -119,12 +127,17 @@ class OpenCVVOConfig:
     retriangulate_gain: float = 1.5
     ba_window: int = 6
     ba_iterations: int = 5
-    k1: float = 0.0
-    calibrate_k1: bool = True
-    calib_keyframes: int = 12
-    calib_step: float = 0.02
-    calib_iterations: int = 8
-    calib_min_gain: float = 0.02
+    calib_min_keyframes: int = 8
+    calib_window: int = 24
+    calib_iterations: int = 12
+    calib_rotation_gain: float = 1.5
+    focal_prior: float = 0.5
+    k1_prior: float = 0.2
+    k2_prior: float = 0.05
+    k3_prior: float = 0.02
+    min_confidence: float = 0.5
+    distortion_significance: float = 3.0
+    calib_points: int = 1000
     seed: int = 0
     max_width: int | None = 1280
 
@@ -140,23 +153,30 @@ class OpenCVVO(OdometryBackend):
         self.max_width = self.config.max_width
 
     def run(self, frames: Iterable[tuple[float, np.ndarray]], intrinsics: Intrinsics, clip: ClipSpan) -> OdometryResult:
+        from threadpoolctl import threadpool_limits
+
         cv2.setRNGSeed(self.config.seed)  # RANSAC draws: the same clip gives the same poses in any process
-        tracker = _Tracker(self.config, intrinsics.matrix())
-        for t, img in frames:
-            tracker.step(t, img)
-        tracker.finish("end")
+        tracker = _Tracker(self.config, intrinsics, clip.calibrate)
+        # one BLAS thread: the adjustments' small solves took 20–60× longer with OpenBLAS's threads on a busy core
+        with threadpool_limits(1, user_api="blas"):
+            for t, img in frames:
+                tracker.step(t, img)
+            tracker.finish("end")
         return OdometryResult(tracker.segments, tracker.stats())
 
 
 class _Tracker:
-    def __init__(self, cfg: OpenCVVOConfig, k: np.ndarray):
+    def __init__(self, cfg: OpenCVVOConfig, camera: Intrinsics, free: tuple[str, ...]):
         self.cfg = cfg
         self.px = 1.0  # width / 640, set by the first frame
         self.thumb: np.ndarray | None = None  # normalised thumbnail of the previous frame (cut detection)
         self.ncc = 1.0
-        self.k = k.astype(np.float64)
-        self.k_inv = np.linalg.inv(self.k)
-        self.k1 = cfg.k1  # radial distortion in use (normalised units); estimated per segment when calibrate_k1
+        self._set_camera(camera)
+        sigma = {"f": cfg.focal_prior, "k1": cfg.k1_prior, "k2": cfg.k2_prior, "k3": cfg.k3_prior}
+        unknown = [p for p in free if p not in sigma]
+        if unknown:
+            raise ValueError(f"opencv VO estimates f, k1 and k2, not {', '.join(unknown)}")
+        self.calib = _Calibration(free, IntrinsicsPrior(camera, {p: sigma[p] for p in free}))
         self.lk = dict(
             winSize=(cfg.lk_window, cfg.lk_window),
             maxLevel=cfg.lk_levels,
@@ -168,11 +188,16 @@ class _Tracker:
         self.tracked: list[int] = []
         self.inlier_ratio: list[float] = []
         self.reasons: dict[str, int] = {}
-        self.k1_found: list[float] = []  # k1 estimated on each segment
         self._reset()
+
+    def _set_camera(self, camera: Intrinsics) -> None:
+        self.cam = camera  # in use: the start camera, then each self-calibration adopted
+        self.k = camera.matrix()
+        self.k_inv = np.linalg.inv(self.k)
 
     # ------------------------------------------------------------------ state
     def _reset(self) -> None:
+        self.calib.new_segment()
         self.state = "empty"
         self.prev: np.ndarray | None = None
         self.pts = np.zeros((0, 2), np.float32)
@@ -207,6 +232,9 @@ class _Tracker:
         if self.state == "init":
             self.n_unposed += len(self.buffer)
         elif self.state == "track":
+            n = len(self.kfs)
+            if self.calib.due_at_end(self.cfg, n):  # a last window reaching the segment's end
+                self._calibrate(n)
             if len(self.seg_t) >= self.cfg.min_segment_poses:
                 wc = np.array([_inv34(p) for p in self._final_poses()])
                 self.segments.append(TrackedSegment(np.array(self.seg_t), wc, reason))
@@ -231,7 +259,7 @@ class _Tracker:
             "tracked_points_mean": float(np.mean(self.tracked)) if self.tracked else 0.0,
             "inlier_ratio_mean": float(np.mean(self.inlier_ratio)) if self.inlier_ratio else 0.0,
             "end_reasons": dict(self.reasons),
-            "k1": [round(k, 4) for k in self.k1_found],
+            "calibration": self.calib.summary(self.cam),
         }
 
     # ------------------------------------------------------------------ per frame
@@ -472,7 +500,7 @@ class _Tracker:
         self.kf_obs.append((self.tid.copy(), self.pts.copy()))
         self.kf_row.append(len(self.seg_t) - 1)
         self.row_kf[-1], self.row_rel[-1] = len(self.kfs) - 1, np.hstack([np.eye(3), np.zeros((3, 1))])
-        if self.cfg.ba_window >= 3 or self.cfg.calibrate_k1:
+        if self.cfg.ba_window >= 3 or self.calib.free:
             self._update_map()
             self._local_ba()
         self.last_kf_pts = self.pts.copy()
@@ -492,11 +520,21 @@ class _Tracker:
             order = np.argsort(t_all, kind="stable")
             self.map_tid, self.map_xyz = t_all[order], np.vstack([self.map_xyz, xyz[~found]])[order]
 
-    def _adjust(self, first: int, k1: float, iterations: int) -> _Adjusted | None:
-        """Bundle-adjust keyframes `first`… and the map points they see at least twice, observations undistorted
-        with `k1`; the oldest two keyframes stay fixed (they hold position, orientation and scale)."""
-        n_fixed = 2
-        if len(self.kfs) - first <= n_fixed or not len(self.map_tid):
+    def _adjust(
+        self,
+        first: int,
+        iterations: int,
+        free: tuple[str, ...] = (),
+        n_fixed: int | None = None,
+        max_points: int | None = None,
+    ) -> _Adjusted | None:
+        """Bundle-adjust keyframes `first`… and the map points they see at least twice (at most `max_points` of
+        them, evenly spread over the map). By default, with no `free` intrinsics, the oldest two keyframes stay
+        fixed (they hold position, orientation and scale); with free ones (a self-calibration) only the oldest,
+        and the scale by its distance to the next. `n_fixed` = all keyframes refines the points alone."""
+        n_cams = len(self.kfs) - first
+        n_fixed = (1 if free else 2) if n_fixed is None else n_fixed
+        if n_cams <= min(n_fixed, 1) or not len(self.map_tid):
             return None
         cam_idx, pt_idx, uv = [], [], []
         for c, j in enumerate(range(first, len(self.kfs))):
@@ -506,31 +544,44 @@ class _Tracker:
             cam_idx.append(np.full(len(found), c))
             pt_idx.append(pos[found])
             uv.append(pix[found])
-        cam_idx, pt_idx, uv = np.concatenate(cam_idx), np.concatenate(pt_idx), self._u(np.concatenate(uv), k1)
+        cam_idx, pt_idx, uv = np.concatenate(cam_idx), np.concatenate(pt_idx), np.concatenate(uv).astype(np.float64)
         n_obs = np.bincount(pt_idx, minlength=len(self.map_tid))
         n_free = np.bincount(pt_idx[cam_idx >= n_fixed], minlength=len(self.map_tid))
-        use = (n_obs >= 2) & (n_free >= 1)
+        use = (n_obs >= 2) & ((n_free >= 1) | (n_fixed >= n_cams))
+        if max_points is not None and use.sum() > max_points:
+            idx = np.nonzero(use)[0]
+            use[:] = False
+            use[idx[:: int(np.ceil(len(idx) / max_points))]] = True
         if use.sum() < self.cfg.min_inliers:
             return None
         remap = np.full(len(use), -1)
         remap[use] = np.arange(use.sum())
         o = use[pt_idx]
-        cams = np.array(self.kfs[first:])
-        cams, pts, err = bundle_adjust(
-            cams, self.map_xyz[use], cam_idx[o], remap[pt_idx[o]], uv[o], self.k, n_fixed, iterations
+        a = bundle_adjust(
+            np.array(self.kfs[first:]),
+            self.map_xyz[use],
+            cam_idx[o],
+            remap[pt_idx[o]],
+            uv[o],
+            self.cam,
+            n_fixed,
+            iterations,
+            free=free,
+            prior=self.calib.prior if free else None,
         )
-        e = np.minimum(err, 10.0)  # an observation that fell behind a camera counts as a 10 px error
-        cost = float(np.where(e <= 1.5, 0.5 * e**2, 1.5 * (e - 0.75)).sum())
         bad = np.zeros(len(use), bool)
-        bad[np.nonzero(use)[0][remap[pt_idx[o]][err > 2 * self.cfg.reproj_max_px]]] = True
-        return _Adjusted(first, cams, np.nonzero(use)[0], pts, bad, cost)
+        bad[np.nonzero(use)[0][remap[pt_idx[o]][a.residuals > 2 * self.cfg.reproj_max_px]]] = True
+        return _Adjusted(first, np.nonzero(use)[0], bad, a)
 
     def _apply(self, a: _Adjusted) -> None:
-        """Take an adjustment's keyframes and points; points that still disagree leave the map with their tracks."""
-        self.map_xyz[a.points] = a.xyz
+        """Take an adjustment's keyframes, points and camera; points that still disagree leave the map with their
+        tracks."""
+        self.map_xyz[a.points] = a.result.points
         for c, j in enumerate(range(a.first, len(self.kfs))):
-            self.kfs[j] = a.cams[c]
-        self.rvec, self.tvec = cv2.Rodrigues(a.cams[-1][:, :3])[0].ravel(), a.cams[-1][:, 3].copy()
+            self.kfs[j] = a.result.cams[c]
+        last = a.result.cams[-1]
+        self.rvec, self.tvec = cv2.Rodrigues(last[:, :3])[0].ravel(), last[:, 3].copy()
+        self._set_camera(a.result.camera)
         pos, hit = _lookup(self.map_tid, self.tid)
         live = hit & ~np.isnan(self.xyz[:, 0])
         self.xyz[live] = self.map_xyz[pos[live]]
@@ -538,47 +589,62 @@ class _Tracker:
         self.map_tid, self.map_xyz = self.map_tid[~a.bad], self.map_xyz[~a.bad]
 
     def _local_ba(self) -> None:
-        """Refine the last `ba_window` keyframes; at keyframe `calib_keyframes` first estimate k1 over all of them."""
+        """Refine the last `ba_window` keyframes; first, when it is due, self-calibrate over the last
+        `calib_window` (whose points the map keeps while intrinsics are being estimated)."""
         cfg = self.cfg
         n = len(self.kfs)
-        if cfg.calibrate_k1 and n == cfg.calib_keyframes:
-            self._calibrate()
+        if self.calib.due(self, n):
+            self._calibrate(n)
         first = max(0, n - max(cfg.ba_window, 1))
-        first_kept = 0 if cfg.calibrate_k1 and n < cfg.calib_keyframes else first  # the calibration needs them all
+        first_kept = max(0, n - cfg.calib_window) if self.calib.free else first
         seen = np.unique(np.concatenate([self.kf_obs[j][0] for j in range(first_kept, n)]))
         keep = np.isin(self.map_tid, seen, assume_unique=True)
         self.map_tid, self.map_xyz = self.map_tid[keep], self.map_xyz[keep]
         adjustable = cfg.ba_window >= 3 and holds_scale(self.kfs[first:])
-        a = self._adjust(first, self.k1, cfg.ba_iterations) if adjustable else None
+        a = self._adjust(first, cfg.ba_iterations) if adjustable else None
         if a is not None:
             self._apply(a)
 
-    def _calibrate(self) -> None:
-        """Estimate the radial distortion k1 from the keyframes so far: the bundle-adjustment cost at five values
-        `calib_step` apart around the current one, a parabola through the best three, the adjustment at its vertex.
+    def _calibrate(self, n: int) -> None:
+        """Self-calibrate: adjust the last `calib_window` keyframes, their points (at most `calib_points`) and
+        the free intrinsics together (`bundle_adjust`, with a prior around the start camera). A focal length the
+        images did not determine (confidence below `min_confidence`) and distortion terms not significantly
+        different from their start (`distortion_significance` standard deviations; a dropped k2 takes k3 with
+        it) are put back and the rest estimated again without them. The outcome is kept when it determines its
+        main unknown (the focal length, else k1) better than the estimate in use; then every point the window
+        sees is refined to the new keyframes and camera.
 
-        Why: see the module docstring (a k1 that is off shows up as scale drift in turns). The cost is compared
-        at each value after the same adjustment, so the values differ only in how well the images fit.
+        Why: see the module docstring (intrinsics that are off bend the image motion of turns).
         """
-        cfg = self.cfg
-        ks = self.k1 + cfg.calib_step * np.arange(-2, 3)
-        runs = [self._adjust(0, float(k), cfg.calib_iterations) for k in ks]
-        if any(r is None for r in runs):
-            return
-        costs = np.array([r.cost for r in runs])
-        i = int(np.clip(np.argmin(costs), 1, len(ks) - 2))
-        c0, c1, c2 = costs[i - 1 : i + 2]
-        curv = c0 - 2 * c1 + c2
-        k1 = ks[i] + (0.5 * cfg.calib_step * (c0 - c2) / curv if curv > 0 else 0.0)
-        k1 = float(np.clip(k1, ks[0], ks[-1]))
-        best = self._adjust(0, k1, cfg.calib_iterations)
-        if best is None or best.cost > costs.min():
-            k1, best = float(ks[np.argmin(costs)]), runs[int(np.argmin(costs))]
-        if best.cost > (1 - cfg.calib_min_gain) * costs[2]:  # no clear gain (e.g. no turn yet): keep the start
-            k1, best = self.k1, runs[2]
-        self.k1 = k1
-        self.k1_found.append(k1)
-        self._apply(best)
+        cfg, c = self.cfg, self.calib
+        first = max(0, n - cfg.calib_window)
+        c.start_run(n, self._view_span(first))
+        free, start = c.free, self.cam
+        while free:  # the camera in use holds the values of whatever is not free
+            a = self._adjust(first, cfg.calib_iterations, free, max_points=cfg.calib_points)
+            if a is None:
+                break
+            weak = c.weak(a.result, free, cfg)
+            import os
+            if os.environ.get("CWDBG"):
+                print("CAL", n, first, round(c.span, 1), free, {p: round(getattr(a.result.camera, "fx" if p == "f" else p), 4) for p in free}, {p: round(v, 5) for p, v in a.result.std.items()}, round(a.result.noise_px, 3), weak)
+            if not weak:
+                if c.improves(a.result, free):
+                    c.adopt(a.result, c.free, free)
+                    self._apply(a)
+                    points = self._adjust(first, cfg.ba_iterations, n_fixed=n - first)
+                    if points is not None:
+                        self._apply(points)
+                    return
+                break
+            free = tuple(p for p in free if p not in weak)
+            self._set_camera(c.without(self.cam, weak))
+        self._set_camera(start)
+
+    def _view_span(self, first: int) -> float:
+        """Largest angle (degrees) between the optical axes of keyframes `first`…: how far the view turned."""
+        axes = np.array([p[2, :3] for p in self.kfs[first:]])  # third row of R: the optical axis in the world
+        return float(np.degrees(np.arccos(np.clip((axes @ axes.T).min(), -1.0, 1.0))))
 
     # ------------------------------------------------------------------ geometry helpers
     def _triangulate(
@@ -633,14 +699,9 @@ class _Tracker:
         rv, tv = cv2.solvePnPRefineLM(xyz[inl], uv[inl], self.k, None, rv, tv)
         return np.hstack([cv2.Rodrigues(rv)[0], tv.reshape(3, 1)])
 
-    def _u(self, x: np.ndarray, k1: float | None = None) -> np.ndarray:
-        """Image pixels (N, 2) → the pixels of a distortion-free camera with the same K (radial k1)."""
-        k1 = self.k1 if k1 is None else k1
-        x = np.asarray(x, np.float64).reshape(-1, 2)
-        if k1 == 0.0 or len(x) == 0:
-            return x
-        d = np.array([k1, 0.0, 0.0, 0.0])
-        return cv2.undistortPoints(x.reshape(-1, 1, 2), self.k, d, P=self.k).reshape(-1, 2)
+    def _u(self, x: np.ndarray) -> np.ndarray:
+        """Image pixels (N, 2) → the pixels of the distortion-free camera with the same K (the camera in use)."""
+        return self.cam.undistort_pixels(x)
 
     def _parallax(self, r_rel: np.ndarray, xa: np.ndarray, xb: np.ndarray) -> float:
         """Median image motion from xa to xb that the rotation r_rel (b ← a) does not explain (pixels)."""
@@ -682,15 +743,103 @@ class _Tracker:
 
 @dataclass
 class _Adjusted:
-    """One bundle adjustment's outcome: keyframes `first`… (world-to-camera 3×4), the map rows it moved and their
-    new positions, map rows that still disagree, and the robust cost (pixels², Huber 1.5 px)."""
+    """One bundle adjustment of keyframes `first`…: the map rows it moved, those that still disagree, and the
+    adjustment itself (keyframes, points, camera, posterior std of free intrinsics)."""
 
     first: int
-    cams: np.ndarray
     points: np.ndarray
-    xyz: np.ndarray
     bad: np.ndarray
-    cost: float
+    result: Adjustment
+
+
+class _Calibration:
+    """The self-calibration's state over a clip: which intrinsics are free, their prior, how well the estimate in
+    use determines them (posterior std; the prior's until a run is adopted), and when the next run is due.
+    The camera does not change within a video, so the estimate carries from segment to segment."""
+
+    def __init__(self, free: tuple[str, ...], prior: IntrinsicsPrior):
+        self.free = tuple(p for p in INTRINSIC_DIMS if p in free)
+        self.prior = prior
+        # per free intrinsic: how the value in use was obtained, its std, and its std per pixel of noise
+        self.state: dict[str, tuple[str, float, float]] = {p: ("fallback", prior.sigma[p], np.inf) for p in self.free}
+        self.runs = self.adopted = 0
+        self.last_run: int | None = None  # keyframe count of this segment's last run
+        self.span = 0.0  # view span of the last run's window (degrees)
+
+    def confidence(self, p: str, std: float) -> float:
+        return 1.0 - std / self.prior.sigma[p]
+
+    def due(self, tracker: _Tracker, n: int) -> bool:
+        cfg = tracker.cfg
+        if not self.free or n < cfg.calib_min_keyframes:
+            return False
+        if self.last_run is None or (n <= cfg.calib_window and n >= 2 * self.last_run):
+            return True
+        span = tracker._view_span(max(0, n - cfg.calib_window))
+        return span >= cfg.calib_rotation_gain * max(self.span, 1.0)
+
+    def due_at_end(self, cfg: OpenCVVOConfig, n: int) -> bool:
+        return bool(self.free) and n >= cfg.calib_min_keyframes and self.last_run != n
+
+    def start_run(self, n: int, span: float) -> None:
+        self.runs += 1
+        self.last_run, self.span = n, span
+
+    def new_segment(self) -> None:
+        self.last_run, self.span = None, 0.0
+
+    def weak(self, result: Adjustment, free: tuple[str, ...], cfg: OpenCVVOConfig) -> tuple[str, ...]:
+        """The free intrinsics a calibration run did not determine: a focal length below `min_confidence`,
+        distortion terms within `distortion_significance` standard deviations of their start (and the terms
+        above a dropped one)."""
+        out = []
+        for p in free:
+            std = result.std[p]
+            if p == "f":
+                bad = self.confidence(p, std) < cfg.min_confidence
+            else:
+                moved = abs(getattr(result.camera, p) - getattr(self.prior.mean, p))
+                bad = moved < cfg.distortion_significance * std or (p == "k3" and "k2" in out)
+            if bad:
+                out.append(p)
+        return tuple(out)
+
+    def without(self, camera: Intrinsics, weak: tuple[str, ...]) -> Intrinsics:
+        """`camera` with the weak distortion terms back at the prior's values (a focal length this window could
+        not determine stays where the estimate in use has it)."""
+        return replace(camera, **{p: getattr(self.prior.mean, p) for p in weak if p != "f"})
+
+    def improves(self, result: Adjustment, free: tuple[str, ...]) -> bool:
+        """Whether a run determines its main unknown (the focal length, else k1) better than the estimate in use,
+        by conditioning: posterior std per pixel of noise (the noise grows with a window's drift, which is no
+        lack of information about the camera)."""
+        p = free[0]
+        return result.std[p] / result.noise_px < self.state[p][2]
+
+    def adopt(self, result: Adjustment, tried: tuple[str, ...], free: tuple[str, ...]) -> None:
+        """Take a run that started with `tried` free and ended with `free` (the others were weak): the free ones
+        are estimated now, weak distortion terms are back at the prior (a fallback), a weak focal length keeps
+        whatever it had."""
+        self.adopted += 1
+        for p in tried:
+            if p in free:
+                self.state[p] = ("estimated", result.std[p], result.std[p] / result.noise_px)
+            elif p != "f":
+                self.state[p] = ("fallback", self.prior.sigma[p], np.inf)
+
+    def summary(self, camera: Intrinsics) -> dict[str, Any]:
+        """Per free intrinsic: its value, posterior std, confidence and whether the images determined it."""
+        values = {"f": camera.fx, "k1": camera.k1, "k2": camera.k2, "k3": camera.k3}
+        out: dict[str, Any] = {"runs": self.runs, "adopted": self.adopted, "params": {}}
+        for p in self.free:
+            origin, std, _ = self.state[p]
+            out["params"][p] = {
+                "value": float(values[p]),
+                "std": float(std),
+                "confidence": round(max(self.confidence(p, std), 0.0), 4),
+                "origin": origin,
+            }
+        return out
 
 
 def holds_scale(keyframes: list[np.ndarray]) -> bool:
