@@ -37,6 +37,7 @@ from citywalker.camera import Intrinsics
 from citywalker.odometry.base import ClipSpan, OdometryBackend, OdometryResult, TrackedSegment, register_backend
 from citywalker.odometry.bundle import INTRINSIC_DIMS, Adjustment, IntrinsicsPrior, bundle_adjust
 
+RADIAL = ("k1", "k2", "k3")  # radial distortion terms, in the order a self-calibration adds them
 # the two fixed keyframes of a sliding adjustment window must be at least this share of its extent apart
 MIN_FIXED_BASELINE = 0.05
 
@@ -96,6 +97,11 @@ class OpenCVVOConfig:
         distortion_significance: a radial term is estimated only when it moved this many posterior standard
             deviations from its start (so k2 and k3 are used where they pay); else it stays at its start.
         calib_points: map points (evenly spread) a self-calibration adjusts; the rest are refined after it.
+        calib_replay_frames: the first frames of a segment are kept until this many; when a self-calibration
+            moved the camera by more than its standard deviation while they were tracked, they are tracked
+            again with the new camera (once per segment, at the latest when it ends).
+        std_inflation: factor on the adjustment's posterior standard deviations of intrinsics before they are
+            judged or reported (tracks are not independent measurements; docs/labeling.md).
         seed: OpenCV's random seed for RANSAC, set at the start of every clip (reproducible poses).
         max_width: frames wider than this are scaled down first.
     """
@@ -137,7 +143,9 @@ class OpenCVVOConfig:
     k3_prior: float = 0.02
     min_confidence: float = 0.5
     distortion_significance: float = 3.0
+    std_inflation: float = 4.0
     calib_points: int = 1000
+    calib_replay_frames: int = 50
     seed: int = 0
     max_width: int | None = 1280
 
@@ -176,7 +184,7 @@ class _Tracker:
         unknown = [p for p in free if p not in sigma]
         if unknown:
             raise ValueError(f"opencv VO estimates f, k1 and k2, not {', '.join(unknown)}")
-        self.calib = _Calibration(free, IntrinsicsPrior(camera, {p: sigma[p] for p in free}))
+        self.calib = _Calibration(free, IntrinsicsPrior(camera, {p: sigma[p] for p in free}), cfg.std_inflation)
         self.lk = dict(
             winSize=(cfg.lk_window, cfg.lk_window),
             maxLevel=cfg.lk_levels,
@@ -188,6 +196,8 @@ class _Tracker:
         self.tracked: list[int] = []
         self.inlier_ratio: list[float] = []
         self.reasons: dict[str, int] = {}
+        self.replay: _Replay | None = None  # the current segment's first frames, while they may be tracked again
+        self.replaying = False
         self._reset()
 
     def _set_camera(self, camera: Intrinsics) -> None:
@@ -229,14 +239,20 @@ class _Tracker:
 
     def finish(self, reason: str) -> None:
         """End the current segment (if any) with `reason`."""
+        if self.state == "track":
+            n = len(self.kfs)
+            if not self.replaying and self.calib.due_at_end(self.cfg, n):  # a last window reaching the end
+                self._calibrate(n)
+            if self.replay is not None:
+                self._replay_if_moved()
         if self.state == "init":
             self.n_unposed += len(self.buffer)
         elif self.state == "track":
-            n = len(self.kfs)
-            if self.calib.due_at_end(self.cfg, n):  # a last window reaching the segment's end
-                self._calibrate(n)
             if len(self.seg_t) >= self.cfg.min_segment_poses:
                 wc = np.array([_inv34(p) for p in self._final_poses()])
+                import os
+                if os.environ.get("CWKF"):
+                    np.save(os.environ["CWKF"], np.array([self.seg_t[r] for r in self.kf_row]))
                 self.segments.append(TrackedSegment(np.array(self.seg_t), wc, reason))
                 self.reasons[reason] = self.reasons.get(reason, 0) + 1
             else:
@@ -292,14 +308,42 @@ class _Tracker:
             self.finish("cut")
             self._start(t, img)
             return
+        if self.replay is not None:
+            self.replay.frames.append((t, img))
         if self.state == "init":
             self._try_init(t, img)
         else:
             self._locate(t, img)
         self.prev = img
+        if self.replay is not None and len(self.replay.frames) >= self.cfg.calib_replay_frames:
+            self._replay_if_moved()
+
+    def _counters(self) -> dict[str, Any]:
+        names = ("n_frames", "n_black", "n_unposed", "n_dropped_segments", "n_keyframes", "n_pure_rotation")
+        out: dict[str, Any] = {k: getattr(self, k) for k in (*names, "n_init_restarts")}
+        return out | {"tracked": list(self.tracked), "inlier_ratio": list(self.inlier_ratio)}
+
+    def _replay_if_moved(self) -> None:
+        """Track the segment's first frames again when the camera moved beyond its uncertainty while they were
+        tracked (a self-calibration adopted since); either way they are let go: a segment is replayed once."""
+        rp, self.replay = self.replay, None
+        if rp is None or not self.calib.moved(rp.camera, self.cam):
+            return
+        for k, v in rp.counters.items():
+            setattr(self, k, v)
+        self.replaying = True
+        self.thumb = None
+        self._reset()
+        for t, img in rp.frames:
+            self.step(t, img)
+        self.replaying = False
+        self.calib.resume(len(self.kfs), self._view_span(max(0, len(self.kfs) - self.cfg.calib_window)))
 
     def _start(self, t: float, img: np.ndarray) -> None:
         self._reset()
+        if not self.replaying and self.calib.free and self.cfg.calib_replay_frames > 0:
+            counters = self._counters() | {"n_frames": self.n_frames - 1}  # as before this frame
+            self.replay = _Replay(self.cam, counters, [(t, img)])
         self.prev = img
         self.kfs = [np.hstack([np.eye(3), np.zeros((3, 1))])]
         self._detect(img, kf_index=0)
@@ -593,7 +637,7 @@ class _Tracker:
         `calib_window` (whose points the map keeps while intrinsics are being estimated)."""
         cfg = self.cfg
         n = len(self.kfs)
-        if self.calib.due(self, n):
+        if not self.replaying and self.calib.due(self, n):
             self._calibrate(n)
         first = max(0, n - max(cfg.ba_window, 1))
         first_kept = max(0, n - cfg.calib_window) if self.calib.free else first
@@ -607,38 +651,43 @@ class _Tracker:
 
     def _calibrate(self, n: int) -> None:
         """Self-calibrate: adjust the last `calib_window` keyframes, their points (at most `calib_points`) and
-        the free intrinsics together (`bundle_adjust`, with a prior around the start camera). A focal length the
-        images did not determine (confidence below `min_confidence`) and distortion terms not significantly
-        different from their start (`distortion_significance` standard deviations; a dropped k2 takes k3 with
-        it) are put back and the rest estimated again without them. The outcome is kept when it determines its
-        main unknown (the focal length, else k1) better than the estimate in use; then every point the window
-        sees is refined to the new keyframes and camera.
+        the free intrinsics together (`bundle_adjust`, with a prior around the start camera), choosing how many
+        radial terms the images support: a focal length they did not determine and a highest radial term not
+        significantly different from its start are put back, and the rest estimated again. The outcome is kept
+        when it determines its main unknown (the focal length, else k1) better than the estimate in use; then
+        every point the window sees is refined to the new keyframes and camera.
 
         Why: see the module docstring (intrinsics that are off bend the image motion of turns).
         """
         cfg, c = self.cfg, self.calib
         first = max(0, n - cfg.calib_window)
         c.start_run(n, self._view_span(first))
-        free, start = c.free, self.cam
+        free, start = c.trial(), self.cam
         while free:  # the camera in use holds the values of whatever is not free
             a = self._adjust(first, cfg.calib_iterations, free, max_points=cfg.calib_points)
             if a is None:
                 break
-            weak = c.weak(a.result, free, cfg)
+            drop = c.weak(a.result, free, cfg)
             import os
             if os.environ.get("CWDBG"):
-                print("CAL", n, first, round(c.span, 1), free, {p: round(getattr(a.result.camera, "fx" if p == "f" else p), 4) for p in free}, {p: round(v, 5) for p, v in a.result.std.items()}, round(a.result.noise_px, 3), weak)
-            if not weak:
+                print("CAL", n, first, round(c.span, 1), free, {p: round(getattr(a.result.camera, "fx" if p == "f" else p), 4) for p in free}, {p: round(v, 5) for p, v in a.result.std.items()}, round(a.result.noise_px, 3), drop)
+            if not drop:
                 if c.improves(a.result, free):
-                    c.adopt(a.result, c.free, free)
+                    c.adopt(a.result, free)
+                    if os.environ.get("CWNOPOSE"):
+                        self._set_camera(a.result.camera)
+                        points = self._adjust(first, cfg.ba_iterations, n_fixed=n - first)
+                        if points is not None:
+                            self._apply(points)
+                        return
                     self._apply(a)
                     points = self._adjust(first, cfg.ba_iterations, n_fixed=n - first)
                     if points is not None:
                         self._apply(points)
                     return
                 break
-            free = tuple(p for p in free if p not in weak)
-            self._set_camera(c.without(self.cam, weak))
+            free = tuple(p for p in free if p not in drop)
+            self._set_camera(c.without(start, drop))
         self._set_camera(start)
 
     def _view_span(self, first: int) -> float:
@@ -742,6 +791,15 @@ class _Tracker:
 
 
 @dataclass
+class _Replay:
+    """A segment's first frames (t, image), kept with the camera and statistics counters at its start."""
+
+    camera: Intrinsics
+    counters: dict[str, Any]
+    frames: list[tuple[float, np.ndarray]]
+
+
+@dataclass
 class _Adjusted:
     """One bundle adjustment of keyframes `first`…: the map rows it moved, those that still disagree, and the
     adjustment itself (keyframes, points, camera, posterior std of free intrinsics)."""
@@ -753,20 +811,28 @@ class _Adjusted:
 
 
 class _Calibration:
-    """The self-calibration's state over a clip: which intrinsics are free, their prior, how well the estimate in
-    use determines them (posterior std; the prior's until a run is adopted), and when the next run is due.
-    The camera does not change within a video, so the estimate carries from segment to segment."""
+    """The self-calibration's state over a clip: which intrinsics are free, their prior, how the values in use
+    were obtained, how many radial terms the images have supported, and when the next run is due. The camera
+    does not change within a video, so the estimate carries from segment to segment.
 
-    def __init__(self, free: tuple[str, ...], prior: IntrinsicsPrior):
+    Posterior standard deviations are multiplied by `std_inflation` wherever they are judged or reported: the
+    adjustment treats every tracked pixel as an independent measurement, which tracks re-found from keyframe to
+    keyframe are not (docs/labeling.md has the measurement of the factor)."""
+
+    def __init__(self, free: tuple[str, ...], prior: IntrinsicsPrior, inflation: float):
         self.free = tuple(p for p in INTRINSIC_DIMS if p in free)
+        self.radial = tuple(p for p in self.free if p in RADIAL)
         self.prior = prior
-        # per free intrinsic: how the value in use was obtained, its std, and its std per pixel of noise
+        self.inflation = inflation
+        # per free intrinsic: how its value in use was obtained, its std, and its std per pixel of noise
         self.state: dict[str, tuple[str, float, float]] = {p: ("fallback", prior.sigma[p], np.inf) for p in self.free}
+        self.order = 0  # radial terms the last adopted run supported
         self.runs = self.adopted = 0
         self.last_run: int | None = None  # keyframe count of this segment's last run
         self.span = 0.0  # view span of the last run's window (degrees)
 
     def confidence(self, p: str, std: float) -> float:
+        """The share of the prior's uncertainty the images removed (0: none, 1: all)."""
         return 1.0 - std / self.prior.sigma[p]
 
     def due(self, tracker: _Tracker, n: int) -> bool:
@@ -788,26 +854,41 @@ class _Calibration:
     def new_segment(self) -> None:
         self.last_run, self.span = None, 0.0
 
+    def resume(self, n: int, span: float) -> None:
+        """After a replay: the schedule goes on from here (the frames replayed were calibrated on already)."""
+        self.last_run, self.span = n, span
+
+    def moved(self, before: Intrinsics, now: Intrinsics) -> bool:
+        """Whether the camera changed by more than the std of the estimate in use in some intrinsic."""
+        for p in self.free:
+            _, std, _ = self.state[p]
+            change = np.log(now.fx / before.fx) if p == "f" else getattr(now, p) - getattr(before, p)
+            if abs(change) > std:
+                return True
+        return False
+
+    def trial(self) -> tuple[str, ...]:
+        """What a run starts with free: the focal length (if free) and one radial term more than the images
+        supported so far."""
+        return tuple(p for p in self.free if p not in RADIAL) + self.radial[: self.order + 1]
+
     def weak(self, result: Adjustment, free: tuple[str, ...], cfg: OpenCVVOConfig) -> tuple[str, ...]:
-        """The free intrinsics a calibration run did not determine: a focal length below `min_confidence`,
-        distortion terms within `distortion_significance` standard deviations of their start (and the terms
-        above a dropped one)."""
+        """What a run did not determine: the focal length below `min_confidence`, and the highest free radial
+        term when it is within `distortion_significance` standard deviations of its start."""
         out = []
-        for p in free:
-            std = result.std[p]
-            if p == "f":
-                bad = self.confidence(p, std) < cfg.min_confidence
-            else:
-                moved = abs(getattr(result.camera, p) - getattr(self.prior.mean, p))
-                bad = moved < cfg.distortion_significance * std or (p == "k3" and "k2" in out)
-            if bad:
+        if "f" in free and self.confidence("f", self.inflation * result.std["f"]) < cfg.min_confidence:
+            out.append("f")
+        top = [p for p in free if p in RADIAL][-1:]
+        for p in top:
+            moved = abs(getattr(result.camera, p) - getattr(self.prior.mean, p))
+            if moved < cfg.distortion_significance * self.inflation * result.std[p]:
                 out.append(p)
         return tuple(out)
 
-    def without(self, camera: Intrinsics, weak: tuple[str, ...]) -> Intrinsics:
-        """`camera` with the weak distortion terms back at the prior's values (a focal length this window could
-        not determine stays where the estimate in use has it)."""
-        return replace(camera, **{p: getattr(self.prior.mean, p) for p in weak if p != "f"})
+    def without(self, camera: Intrinsics, drop: tuple[str, ...]) -> Intrinsics:
+        """`camera` with dropped radial terms back at the prior's values (a focal length a window could not
+        determine stays where the estimate in use has it)."""
+        return replace(camera, **{p: getattr(self.prior.mean, p) for p in drop if p in RADIAL})
 
     def improves(self, result: Adjustment, free: tuple[str, ...]) -> bool:
         """Whether a run determines its main unknown (the focal length, else k1) better than the estimate in use,
@@ -816,19 +897,19 @@ class _Calibration:
         p = free[0]
         return result.std[p] / result.noise_px < self.state[p][2]
 
-    def adopt(self, result: Adjustment, tried: tuple[str, ...], free: tuple[str, ...]) -> None:
-        """Take a run that started with `tried` free and ended with `free` (the others were weak): the free ones
-        are estimated now, weak distortion terms are back at the prior (a fallback), a weak focal length keeps
-        whatever it had."""
+    def adopt(self, result: Adjustment, free: tuple[str, ...]) -> None:
+        """Take a run that ended with `free` determined: those are estimated now, radial terms above them are
+        back at the prior (a fallback), a focal length the run could not determine keeps what it had."""
         self.adopted += 1
-        for p in tried:
+        self.order = sum(p in RADIAL for p in free)
+        for p in self.free:
             if p in free:
-                self.state[p] = ("estimated", result.std[p], result.std[p] / result.noise_px)
-            elif p != "f":
+                self.state[p] = ("estimated", self.inflation * result.std[p], result.std[p] / result.noise_px)
+            elif p in RADIAL:
                 self.state[p] = ("fallback", self.prior.sigma[p], np.inf)
 
     def summary(self, camera: Intrinsics) -> dict[str, Any]:
-        """Per free intrinsic: its value, posterior std, confidence and whether the images determined it."""
+        """Per free intrinsic: its value, std, confidence and whether the images determined it."""
         values = {"f": camera.fx, "k1": camera.k1, "k2": camera.k2, "k3": camera.k3}
         out: dict[str, Any] = {"runs": self.runs, "adopted": self.adopted, "params": {}}
         for p in self.free:
