@@ -31,7 +31,18 @@ def register(sub) -> None:
     p.add_argument("--vo-param", action="append", default=[], metavar="KEY=VALUE", help="backend parameter")
     p.add_argument("--pose-rate", type=float, help="poses per second of video (default 5)")
     p.add_argument("--clip-seconds", type=float, help="clip length in seconds (default 120)")
-    p.add_argument("--intrinsics", type=float, nargs=4, metavar=("FX", "FY", "CX", "CY"), help="pixels")
+    p.add_argument(
+        "--intrinsics",
+        type=float,
+        nargs="+",
+        metavar="V",
+        help="FX FY CX CY in pixels of the source frames, optionally followed by the radial distortion K1 [K2 [K3]]",
+    )
+    p.add_argument(
+        "--calibrate",
+        choices=["auto", "always", "never"],
+        help="estimate the camera from the images: auto (default) what no flag or file states, always, never",
+    )
     p.add_argument("--kind", choices=["web", "expert", "sim"], help="recorded per clip (default web)")
     p.add_argument("--workers", type=int, help="worker processes (default: one per CPU core)")
     p.add_argument("--engine", choices=["local", "ray"], help="local process pool (default) or Ray")
@@ -79,6 +90,7 @@ def run_label(args) -> int:
         "pose_rate_hz": args.pose_rate,
         "clip_seconds": args.clip_seconds,
         "intrinsics": list(args.intrinsics) if args.intrinsics else None,
+        "calibrate": args.calibrate,
         "kind": args.kind,
         "workers": args.workers,
         "engine": args.engine,

@@ -36,7 +36,11 @@ class LabelConfig:
         label_rate_hz: rate of training labels (recorded for the later stages).
         clip_seconds: clip length.
         min_clip_seconds: a last piece shorter than this joins the clip before it.
-        intrinsics: fx, fy, cx, cy in source pixels for every input, or None (sidecar/calibration, else default).
+        intrinsics: fx, fy, cx, cy in source pixels for every input, optionally followed by the radial distortion
+            k1 [k2 [k3]], or None (sidecar/calibration, else default).
+        calibrate: estimate the camera from the images: "auto" what the source does not state (the focal length
+            without a calibration file or flag, the radial distortion unless one states it), "always" all of it
+            (the given values as the start), "never" nothing (given or default values as they are).
         kind: web | expert | sim, recorded per clip.
         workers: processes; 0 means one per CPU core.
         engine: local (process pool) or ray.
@@ -51,6 +55,7 @@ class LabelConfig:
     clip_seconds: float = 120.0
     min_clip_seconds: float = 5.0
     intrinsics: list[float] | None = None
+    calibrate: Literal["auto", "always", "never"] = "auto"
     kind: Literal["web", "expert", "sim"] = "web"
     workers: int = 0
     engine: Literal["local", "ray"] = "local"
@@ -60,8 +65,8 @@ class LabelConfig:
     def validate(self) -> None:
         if self.pose_rate_hz <= 0 or self.clip_seconds <= 0:
             raise ConfigError("pose_rate_hz and clip_seconds must be positive")
-        if self.intrinsics is not None and len(self.intrinsics) != 4:
-            raise ConfigError("intrinsics must be four numbers: fx fy cx cy (pixels)")
+        if self.intrinsics is not None and not 4 <= len(self.intrinsics) <= 7:
+            raise ConfigError("intrinsics must be fx fy cx cy (pixels), optionally followed by k1 [k2 [k3]]")
 
 
 @dataclass
@@ -100,8 +105,8 @@ class JobSummary:
 
 def label_identity(cfg: LabelConfig, backend_params: dict[str, Any]) -> Identity:
     """What makes a dataset's labels: the VO backend and its resolved parameters, the rates, the clip cutting,
-    the camera given (how many workers ran it does not matter)."""
-    keep = ("vo", "pose_rate_hz", "label_rate_hz", "clip_seconds", "min_clip_seconds", "intrinsics", "kind")
+    the camera given and what of it is estimated (how many workers ran it does not matter)."""
+    keep = ("vo", "pose_rate_hz", "label_rate_hz", "clip_seconds", "min_clip_seconds", "intrinsics", "calibrate", "kind")
     settings = {k: getattr(cfg, k) for k in keep} | {"vo_params": backend_params}
     return Identity("labelling", to_dict(settings))
 
@@ -142,7 +147,9 @@ def run_label_job(
     workers = max(1, min(workers, len(todo))) if todo else 1
     summary = JobSummary(Path(out), len(tasks), skipped, failed_earlier=failed_earlier, workers=workers)
     k = Intrinsics(*cfg.intrinsics) if cfg.intrinsics else None
-    settings = LabelSettings(cfg.vo, dict(cfg.vo_params), cfg.pose_rate_hz, k, cfg.kind)
+    settings = LabelSettings(
+        cfg.vo, dict(cfg.vo_params), cfg.pose_rate_hz, k, cfg.kind, cfg.calibrate, bool(k and len(cfg.intrinsics) > 4)
+    )
     bar = _progress(len(todo), progress)
     try:
         with _sigterm_as_interrupt():

@@ -44,6 +44,8 @@ class LabelSettings:
     pose_rate_hz: float
     intrinsics: Intrinsics | None
     kind: str = "web"
+    calibrate: str = "auto"  # auto | always | never (`LabelConfig.calibrate`)
+    intrinsics_distortion: bool = False  # `intrinsics` states the lens distortion
     decoder_threads: int = 1
     opencv_threads: int = 1  # one worker per core: no nested thread pools
 
@@ -68,6 +70,8 @@ def label_clip(task: ClipTask, s: LabelSettings) -> ClipOutcome:
         return _failed(ClipRecord(**base, width=0, height=0, fps=0.0), task.error or "unreadable source", t0)
     base["source"] = str(info.path.resolve())
     k_src, k_origin = info.camera(s.intrinsics)
+    stated = info.stated(s.intrinsics, s.intrinsics_distortion)
+    free = unknowns(s.calibrate, stated)
     record = ClipRecord(**base, width=info.width, height=info.height, fps=round(info.fps, 6), intrinsics=k_src)
     try:
         backend = _backend(s)
@@ -89,7 +93,7 @@ def label_clip(task: ClipTask, s: LabelSettings) -> ClipOutcome:
             if backend.needs_frames
             else iter(())
         )
-        result = backend.run(frames, k, ClipSpan(task.id, info.path, task.t_start, task.t_end))
+        result = backend.run(frames, k, ClipSpan(task.id, info.path, task.t_start, task.t_end, free))
     except (VideoError, ValueError, FileNotFoundError, RuntimeError) as e:
         return _failed(record, _one_line(e), t0)
     except Exception as e:  # a backend bug must not stop the other clips
@@ -107,10 +111,14 @@ def label_clip(task: ClipTask, s: LabelSettings) -> ClipOutcome:
         {**to_dict(g), "t_start": float(traj.t[g.start]), "t_end": float(traj.t[g.stop - 1])} for g in segments
     ]
     record.counts = {"frames": n_frames, "poses": len(traj), "segments": len(segments)}
+    camera = camera_meta(k_src, k_origin, stated, free, result.stats.get("calibration"), size, (info.width, info.height))
+    record.intrinsics = Intrinsics(*(camera[n] for n in ("fx", "fy", "cx", "cy", "k1", "k2", "k3")))
+    camera["calibrate"] = s.calibrate
     meta = {
         "producer": {"backend": s.backend, "params": backend.params(), "citywalker": __version__},
         "pose_rate_hz": s.pose_rate_hz,
         "intrinsics_origin": k_origin,
+        "camera": camera,
         "working_size": list(size),
         "working_intrinsics": to_dict(k),
         "segments": seg_dicts,
@@ -118,6 +126,51 @@ def label_clip(task: ClipTask, s: LabelSettings) -> ClipOutcome:
         "timing": {"wall_s": round(time.perf_counter() - t0, 3), "cpu_s": round(time.process_time() - c0, 3)},
     }
     return ClipOutcome(record, traj, meta, n_frames, time.perf_counter() - t0)
+
+
+INTRINSICS = ("f", "k1", "k2", "k3")  # what a self-calibration may estimate: focal length, radial terms
+
+
+def unknowns(mode: str, stated: set[str]) -> tuple[str, ...]:
+    """The intrinsics to estimate from the images: with "auto" what the source does not state (the focal length
+    when no calibration was found, the radial terms unless a file or flag gives them), "always" all, "never"
+    none."""
+    if mode == "never":
+        return ()
+    if mode == "always":
+        return INTRINSICS
+    return (() if "focal" in stated else ("f",)) + (() if "distortion" in stated else INTRINSICS[1:])
+
+
+def camera_meta(
+    start: Intrinsics,
+    origin: str,
+    stated: set[str],
+    free: tuple[str, ...],
+    calibration: dict[str, Any] | None,
+    working: tuple[int, int],
+    source: tuple[int, int],
+) -> dict[str, Any]:
+    """The clip's camera in source pixels as labelled, and per intrinsic how it was obtained: "given" (a flag or
+    calibration file), "estimated" (from the images, with its std and confidence) or "fallback" (the default,
+    or the given value where the images could not tell)."""
+    final = start
+    params: dict[str, dict[str, Any]] = {}
+    found = (calibration or {}).get("params", {})
+    if calibration is not None:
+        final = Intrinsics(**calibration["camera"]).scaled(working, source)
+    for p in INTRINSICS:
+        given = ("focal" if p == "f" else "distortion") in stated
+        value = final.fx if p == "f" else getattr(final, p)
+        if p in found:
+            est = found[p]
+            std = est["std"] * value if p == "f" else est["std"]  # a focal length's std is relative
+            params[p] = {"value": value, "std": std, "confidence": est["confidence"], "origin": est["origin"]}
+        else:
+            params[p] = {"value": value, "origin": "given" if given else "fallback"}
+        if p in free and p not in found:
+            params[p]["note"] = "the VO backend does not estimate intrinsics"
+    return {**to_dict(final), "origin": origin, "estimated": list(free), "params": params}
 
 
 class _Counter:

@@ -34,6 +34,7 @@ import cv2
 import numpy as np
 
 from citywalker.camera import Intrinsics
+from citywalker.config import to_dict
 from citywalker.odometry.base import ClipSpan, OdometryBackend, OdometryResult, TrackedSegment, register_backend
 from citywalker.odometry.bundle import INTRINSIC_DIMS, Adjustment, IntrinsicsPrior, bundle_adjust
 
@@ -911,7 +912,7 @@ class _Calibration:
     def summary(self, camera: Intrinsics) -> dict[str, Any]:
         """Per free intrinsic: its value, std, confidence and whether the images determined it."""
         values = {"f": camera.fx, "k1": camera.k1, "k2": camera.k2, "k3": camera.k3}
-        out: dict[str, Any] = {"runs": self.runs, "adopted": self.adopted, "params": {}}
+        out: dict[str, Any] = {"runs": self.runs, "adopted": self.adopted, "camera": to_dict(camera), "params": {}}
         for p in self.free:
             origin, std, _ = self.state[p]
             out["params"][p] = {

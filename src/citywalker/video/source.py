@@ -2,7 +2,8 @@
 
 Sources:
 - a video file (any container/codec PyAV reads); calibration from a sidecar `X.intrinsics.json`
-  (`{"fx", "fy", "cx", "cy"}` pixels) next to `X.mp4`;
+  (`{"fx", "fy", "cx", "cy"}` pixels, and `"k1"`, `"k2"`, `"k3"` when the lens distortion is known) next to
+  `X.mp4`;
 - an image folder (PNG/JPEG files sorted by name) with `times.txt` (one time in seconds per image) in the folder
   or its parent, as in a KITTI sequence; calibration from `calib.txt` (line `P<n>:` for `image_<n>/`, `P0:`
   otherwise) or `intrinsics.json` in the folder or its parent. A KITTI sequence folder itself (holding
@@ -16,7 +17,7 @@ from __future__ import annotations
 
 import json
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Literal
 
@@ -48,6 +49,8 @@ class SourceInfo:
         n_frames: frame count if the container states it, else None.
         intrinsics: calibration found in a file, None when there is none (see `camera`).
         intrinsics_origin: which file gave `intrinsics`.
+        distortion_stated: whether that file states the lens distortion too (a sidecar with k1; KITTI's
+            calib.txt does not: its frames are rectified, but not perfectly).
         times: per-image times (image folders only).
         files: image files sorted by name (image folders only).
     """
@@ -62,6 +65,7 @@ class SourceInfo:
     n_frames: int | None
     intrinsics: Intrinsics | None = None
     intrinsics_origin: str | None = None
+    distortion_stated: bool = False
     times: np.ndarray | None = None
     files: list[Path] | None = None
 
@@ -79,6 +83,15 @@ class SourceInfo:
         if self.intrinsics is not None:
             return self.intrinsics, self.intrinsics_origin or "file"
         return Intrinsics.default_for(self.width, self.height), "default (fx = 410 px at 640 px width)"
+
+    def stated(self, override: Intrinsics | None = None, override_distortion: bool = False) -> set[str]:
+        """What the camera of `camera(override)` states rather than assumes: "focal" (focal length and principal
+        point) and "distortion"."""
+        if override is not None:
+            return {"focal", "distortion"} if override_distortion else {"focal"}
+        if self.intrinsics is not None:
+            return {"focal", "distortion"} if self.distortion_stated else {"focal"}
+        return set()
 
 
 def probe(source: str | Path) -> SourceInfo:
@@ -132,23 +145,26 @@ def _probe_video(path: Path) -> SourceInfo:
             fps = n_frames / duration
     if duration <= 0:
         raise VideoError(f"{path}: the container states no duration (zero-length or broken stream)")
-    intr, origin = _sidecar_intrinsics(path)
-    return SourceInfo(path, "video", width, height, fps, 0.0, duration, n_frames, intr, origin)
+    info = SourceInfo(path, "video", width, height, fps, 0.0, duration, n_frames)
+    side = path.with_name(path.stem + ".intrinsics.json")
+    if side.exists():
+        info.intrinsics, info.distortion_stated = read_intrinsics_json(side)
+        info.intrinsics_origin = side.name
+    return info
 
 
-def _sidecar_intrinsics(video: Path) -> tuple[Intrinsics | None, str | None]:
-    side = video.with_name(video.stem + ".intrinsics.json")
-    if not side.exists():
-        return None, None
-    return _read_intrinsics_json(side), side.name
-
-
-def _read_intrinsics_json(p: Path) -> Intrinsics:
+def read_intrinsics_json(p: Path) -> tuple[Intrinsics, bool]:
+    """An intrinsics file (`{"fx", "fy", "cx", "cy"}` pixels, optionally `"k1"`, `"k2"`, `"k3"`) → the camera
+    and whether it states the distortion."""
     try:
         raw = json.loads(p.read_text())
-        return Intrinsics(float(raw["fx"]), float(raw["fy"]), float(raw["cx"]), float(raw["cy"]))
+        k = Intrinsics(*(float(raw[n]) for n in ("fx", "fy", "cx", "cy")))
+        radial = {n: float(raw[n]) for n in ("k1", "k2", "k3") if n in raw}
     except (OSError, ValueError, KeyError, TypeError) as e:
-        raise VideoError(f"{p}: intrinsics must be JSON {{fx, fy, cx, cy}} in pixels ({_one_line(e)})") from e
+        raise VideoError(
+            f"{p}: intrinsics must be JSON {{fx, fy, cx, cy}} in pixels, optionally k1, k2, k3 ({_one_line(e)})"
+        ) from e
+    return replace(k, **radial), "k1" in radial
 
 
 # ----------------------------------------------------------------------------------------------- images
@@ -180,7 +196,7 @@ def _probe_images(folder: Path) -> SourceInfo:
     height, width = first.shape[:2]
     step = float(np.median(np.diff(times))) if len(times) > 1 else 0.0
     fps = 1.0 / step if step > 0 else 0.0
-    intr, origin = _folder_intrinsics(folder)
+    intr, origin, stated = _folder_intrinsics(folder)
     return SourceInfo(
         folder,
         "images",
@@ -192,6 +208,7 @@ def _probe_images(folder: Path) -> SourceInfo:
         len(files),
         intr,
         origin,
+        stated,
         times=times,
         files=files,
     )
@@ -208,13 +225,14 @@ def _find_near(folder: Path, name: str) -> Path | None:
     return None
 
 
-def _folder_intrinsics(folder: Path) -> tuple[Intrinsics | None, str | None]:
+def _folder_intrinsics(folder: Path) -> tuple[Intrinsics | None, str | None, bool]:
     js = _find_near(folder, "intrinsics.json")
     if js is not None:
-        return _read_intrinsics_json(js), str(js.name)
+        k, stated = read_intrinsics_json(js)
+        return k, str(js.name), stated
     calib = _find_near(folder, "calib.txt")
     if calib is None:
-        return None, None
+        return None, None, False
     m = re.fullmatch(r"image_(\d+)", folder.name)
     key = f"P{m.group(1) if m else 0}:"
     for line in calib.read_text().splitlines():
@@ -225,7 +243,7 @@ def _folder_intrinsics(folder: Path) -> tuple[Intrinsics | None, str | None]:
             except ValueError as e:
                 raise VideoError(f"{calib}: line {key} is not 12 numbers ({_one_line(e)})") from e
             intr = Intrinsics(float(p[0, 0]), float(p[1, 1]), float(p[0, 2]), float(p[1, 2]))
-            return intr, f"{calib.name} {key[:-1]}"
+            return intr, f"{calib.name} {key[:-1]}", False
     raise VideoError(f"{calib}: no line {key} (3×4 projection matrix) for {folder.name}")
 
 
