@@ -7,6 +7,7 @@ from pathlib import Path
 
 from citywalker.cli.common import Stopwatch, add_command, pick
 from citywalker.config import ConfigError
+from citywalker.sim.camera import CAMERA_CLASSES
 from citywalker.sim.planner import ROUTE_KINDS
 
 
@@ -22,7 +23,8 @@ def register(sub) -> None:
         ss,
         "record-walks",
         help="first-person walking (and driving) videos with ground-truth poses and annotations",
-        example="citywalker sim record-walks --out data/sim-walks --hours 1 --seed 0 --driving-fraction 0.2",
+        example="citywalker sim record-walks --out data/sim-walks --hours 1 --seed 0 --driving-fraction 0.2 "
+        "--cameras normal wide fisheye --hide-intrinsics",
     )
     w.add_argument("--out", type=Path, required=True, help="output folder (videos/, gt/, annotations/, meta/)")
     w.add_argument("--hours", type=float, required=True, help="total video length to record")
@@ -30,6 +32,22 @@ def register(sub) -> None:
     _video_options(w, fps=30)
     w.add_argument("--clip-minutes", type=float, default=10.0, help="length of each video (default 10)")
     w.add_argument("--driving-fraction", type=float, default=0.0, help="share of videos filmed from a car (0–1)")
+    w.add_argument(
+        "--cameras",
+        nargs="+",
+        default=[],
+        metavar="CLASS",
+        help=f"camera classes cycled over the videos, each lens drawn from its class ({', '.join(CAMERA_CLASSES)}); "
+        "default: a pinhole of the paper's field of view",
+    )
+    w.add_argument(
+        "--hide-intrinsics",
+        action="store_true",
+        help="write no intrinsics sidecar (the true camera is in gt/), so that `citywalker label` must calibrate",
+    )
+    w.add_argument(
+        "--motion-blur", type=float, default=0.0, help="exposure as a fraction of the frame interval (default 0: off)"
+    )
     w.set_defaults(func=_walks)
     e = add_command(
         ss,
@@ -75,7 +93,8 @@ def _walks(args: argparse.Namespace) -> int:
     if not 0.0 <= args.driving_fraction <= 1.0:
         raise ConfigError("--driving-fraction must be between 0 and 1")
     sw = Stopwatch()
-    job = WalkJob(**pick(args, "out", "hours", "seed", *_VIDEO, "clip_minutes", "driving_fraction"))
+    picked = pick(args, "out", "hours", "seed", *_VIDEO, "clip_minutes", "driving_fraction", "hide_intrinsics")
+    job = WalkJob(**picked, cameras=tuple(args.cameras), motion_blur=args.motion_blur)
     res = record_walks(job)
     made = [r for r in res if not r.get("skipped")]
     print(f"recorded {len(made)} videos ({len(res) - len(made)} already done) in {args.out} in {sw}")

@@ -28,6 +28,7 @@ from citywalker.camera import Intrinsics
 
 INTRINSIC_DIMS = {"f": 1, "c": 2, "k1": 1, "k2": 1, "k3": 1}  # the intrinsics a self-calibration can free, in this order
 NOISE_FLOOR_PX = 0.05  # the pixel noise estimate never goes below this (a perfect synthetic fit)
+OUTSIDE_PX = 10.0  # the error an observation beyond the lens model's one-to-one radius counts as
 
 
 @dataclass
@@ -137,30 +138,34 @@ def bundle_adjust(
     mu = _intrinsics_vector(prior.mean, free) if q else theta
     prior_var = np.array([prior.sigma[name] ** 2 for name in free for _ in range(INTRINSIC_DIMS[name])]) if q else None
 
-    def residuals(cams_: np.ndarray, pts_: np.ndarray, cam_: Intrinsics) -> tuple[np.ndarray, np.ndarray, bool]:
+    def residuals(cams_: np.ndarray, pts_: np.ndarray, cam_: Intrinsics) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Pixel residuals, camera-frame points, and which observations the lens model covers (a ray beyond the
+        radius where the radial model folds back has no residual: it counts as an outlier of OUTSIDE_PX)."""
         xc = np.einsum("kij,kj->ki", cams_[cam_idx, :, :3], pts_[pt_idx]) + cams_[cam_idx, :, 3]
         z = np.where(np.abs(xc[:, 2]) > 1e-12, xc[:, 2], 1e-12)
         xn = xc[:, :2] / z[:, None]
-        inside = bool(((xn**2).sum(1) < cam_.max_radius() ** 2).all())  # the lens model is one-to-one there
-        return cam_.normalised_to_pixels(xn) - uv, xc, inside
+        inside = (xn**2).sum(1) < cam_.max_radius() ** 2
+        res = cam_.normalised_to_pixels(xn) - uv
+        res[~inside] = 0.0
+        return res, xc, inside
 
-    def robust_cost(res: np.ndarray, th: np.ndarray, noise: float) -> tuple[float, float, np.ndarray]:
-        e = np.linalg.norm(res, axis=1)
-        w = np.where(e <= huber_px, 1.0, huber_px / np.maximum(e, 1e-12))
+    def robust_cost(res: np.ndarray, th: np.ndarray, noise: float, inside: np.ndarray) -> tuple[float, float, np.ndarray]:
+        e = np.where(inside, np.linalg.norm(res, axis=1), OUTSIDE_PX)
+        w = np.where(e <= huber_px, 1.0, huber_px / np.maximum(e, 1e-12)) * inside
         data = float(np.where(e <= huber_px, 0.5 * e**2, huber_px * (e - 0.5 * huber_px)).sum())
         prior_cost = 0.5 * noise**2 * float(((th - mu) ** 2 / prior_var).sum()) if q else 0.0
         return data + prior_cost, data, w
 
-    res, xc, _ = residuals(cams, points, camera)
+    res, xc, inside = residuals(cams, points, camera)
     # observations behind a camera (bad tracks) take no part; the rest are sorted by camera
     keep = np.nonzero(xc[:, 2] > 1e-9)[0]
     keep = keep[np.argsort(cam_idx[keep], kind="stable")]
     full = np.full(len(uv), np.inf)
-    cam_idx, pt_idx, uv, res, xc = cam_idx[keep], pt_idx[keep], uv[keep], res[keep], xc[keep]
+    cam_idx, pt_idx, uv, res, xc, inside = cam_idx[keep], pt_idx[keep], uv[keep], res[keep], xc[keep], inside[keep]
     if len(uv) == 0:
         return Adjustment(cams, points, full, camera, {}, 1.0, 0.0)
-    noise = _robust_noise(res, huber_px)
-    cost, data_cost, w = robust_cost(res, theta, noise)
+    noise = _robust_noise(res[inside], huber_px)
+    cost, data_cost, w = robust_cost(res, theta, noise, inside)
     cam_start = np.searchsorted(cam_idx, np.arange(m))
     cam_empty = np.bincount(cam_idx, minlength=m) == 0
 
@@ -287,11 +292,11 @@ def bundle_adjust(
             new_pts = points + dpts
             new_cam = _with_update(camera, free, di) if q else camera
             new_theta = theta + di
-            new_res, new_xc, inside = residuals(new_cams, new_pts, new_cam)
-            new_cost, new_data, new_w = robust_cost(new_res, new_theta, noise)
-            if inside and np.isfinite(new_cost) and new_cost < cost and (new_xc[:, 2] > 0).all():
+            new_res, new_xc, new_inside = residuals(new_cams, new_pts, new_cam)
+            new_cost, new_data, new_w = robust_cost(new_res, new_theta, noise, new_inside)
+            if np.isfinite(new_cost) and new_cost < cost and (new_xc[:, 2] > 0).all():
                 improved = cost - new_cost > rtol * cost  # else converged: this step is the last
-                cams, points, res, xc, w = new_cams, new_pts, new_res, new_xc, new_w
+                cams, points, res, xc, w, inside = new_cams, new_pts, new_res, new_xc, new_w, new_inside
                 cost, data_cost, camera, theta = new_cost, new_data, new_cam, new_theta
                 lam = max(lam / 10, 1e-7)
                 break
@@ -302,7 +307,7 @@ def bundle_adjust(
         it += 1
     std: dict[str, float] = {}
     if q and s_last is not None:
-        noise = _robust_noise(res, huber_px)
+        noise = _robust_noise(res[inside], huber_px)
         try:
             sd = np.sqrt(np.maximum(np.diag(np.linalg.inv(s_last)[-q:, -q:]), 0.0)) * noise
         except np.linalg.LinAlgError:
@@ -311,5 +316,5 @@ def bundle_adjust(
         for name in free:
             std[name] = float(np.max(sd[i : i + INTRINSIC_DIMS[name]]))
             i += INTRINSIC_DIMS[name]
-    full[keep] = np.linalg.norm(res, axis=1)
+    full[keep] = np.where(inside, np.linalg.norm(res, axis=1), np.inf)
     return Adjustment(cams, points, full, camera, std, noise, data_cost)

@@ -37,8 +37,10 @@ from citywalker.camera import Intrinsics
 from citywalker.config import to_dict
 from citywalker.odometry.base import ClipSpan, OdometryBackend, OdometryResult, TrackedSegment, register_backend
 from citywalker.odometry.bundle import INTRINSIC_DIMS, Adjustment, IntrinsicsPrior, bundle_adjust
+from citywalker.odometry.radial_scan import scan_k1
 
 RADIAL = ("k1", "k2", "k3")  # radial distortion terms, in the order a self-calibration adds them
+MIN_CALIB_KEYFRAMES = 4  # fewer keyframes than this are never self-calibrated on
 # the two fixed keyframes of a sliding adjustment window must be at least this share of its extent apart
 MIN_FIXED_BASELINE = 0.05
 
@@ -98,6 +100,8 @@ class OpenCVVOConfig:
         distortion_significance: a radial term is estimated only when it moved this many posterior standard
             deviations from its start (so k2 and k3 are used where they pay); else it stays at its start.
         calib_points: map points (evenly spread) a self-calibration adjusts; the rest are refined after it.
+        scan_gain: the first self-calibration of a clip starts from the k1 of an epipolar scan of raw tracks
+            (`radial_scan`) when that lowers the scan's cost to this fraction of the start value's.
         calib_replay_frames: the first frames of a segment are kept until this many; when a self-calibration
             moved the camera by more than its standard deviation while they were tracked, they are tracked
             again with the new camera (once per segment, at the latest when it ends).
@@ -146,7 +150,8 @@ class OpenCVVOConfig:
     distortion_significance: float = 3.0
     std_inflation: float = 4.0
     calib_points: int = 1000
-    calib_replay_frames: int = 50
+    calib_replay_frames: int = 64
+    scan_gain: float = 0.8
     seed: int = 0
     max_width: int | None = 1280
 
@@ -316,8 +321,12 @@ class _Tracker:
         else:
             self._locate(t, img)
         self.prev = img
-        if self.replay is not None and len(self.replay.frames) >= self.cfg.calib_replay_frames:
-            self._replay_if_moved()
+        rp = self.replay
+        if rp is not None and not self.replaying:
+            if rp.now:  # the k1 scan changed the camera: these frames again, now, with it
+                self._replay(rp, keep=True)
+            elif len(rp.frames) >= self.cfg.calib_replay_frames:
+                self._replay_if_moved()
 
     def _counters(self) -> dict[str, Any]:
         names = ("n_frames", "n_black", "n_unposed", "n_dropped_segments", "n_keyframes", "n_pure_rotation")
@@ -325,20 +334,36 @@ class _Tracker:
         return out | {"tracked": list(self.tracked), "inlier_ratio": list(self.inlier_ratio)}
 
     def _replay_if_moved(self) -> None:
-        """Track the segment's first frames again when the camera moved beyond its uncertainty while they were
-        tracked (a self-calibration adopted since); either way they are let go: a segment is replayed once."""
-        rp, self.replay = self.replay, None
-        if rp is None or not self.calib.moved(rp.camera, self.cam):
-            return
+        """The segment's first frames are let go (the buffer is full, or the segment ends): first tracked again
+        if the camera moved beyond its uncertainty while they were tracked (a self-calibration adopted since).
+        A segment not yet calibrated on is calibrated first, while the frames are there for the k1 scan."""
+        n = len(self.kfs)
+        if self.state == "track" and self.calib.last_run is None and n >= MIN_CALIB_KEYFRAMES and self.calib.free:
+            self._calibrate(n)
+        rp = self.replay
+        if rp is not None and self.calib.moved(rp.camera, self.cam):
+            self._replay(rp, keep=False)
+        self.replay = None
+
+    def _replay(self, rp: _Replay, keep: bool) -> None:
+        """Track `rp`'s frames again from the segment's start with the camera in use (the statistics as before
+        them); with `keep` the frames stay for one more replay, once the camera is better known."""
+        import os
+        if os.environ.get("CWDBG"):
+            print("REPLAY", len(rp.frames), keep, self.cam)
         for k, v in rp.counters.items():
             setattr(self, k, v)
+        self.replay = None
         self.replaying = True
         self.thumb = None
         self._reset()
         for t, img in rp.frames:
             self.step(t, img)
         self.replaying = False
-        self.calib.resume(len(self.kfs), self._view_span(max(0, len(self.kfs) - self.cfg.calib_window)))
+        rp.now, rp.camera = False, self.cam
+        self.replay = rp if keep else None
+        n = len(self.kfs)
+        self.calib.resume(None if keep else n, self._view_span(max(0, n - self.cfg.calib_window)))
 
     def _start(self, t: float, img: np.ndarray) -> None:
         self._reset()
@@ -515,12 +540,12 @@ class _Tracker:
         r = cv2.Rodrigues(self.rvec)[0]
         pose = np.hstack([r, self.tvec.reshape(3, 1)])
         self._add_pose(t, pose)
-        # the two decisions below read raw pixels: the distortion moves both ends of a short track alike
-        self._count_pure_rotation(prev_pose, pose, self.prev_pts[keep], self.pts[keep])
+        # the two decisions below measure parallax in undistorted pixels: a rotation moves them as K R K⁻¹ says
+        self._count_pure_rotation(prev_pose, pose, self._u(self.prev_pts[keep]), self._u(self.pts[keep]))
         self._keep(keep)
         n3d = int((~np.isnan(self.xyz[:, 0])).sum())
         r_rel = pose[:, :3] @ self.kfs[-1][:, :3].T
-        parallax = self._parallax(r_rel, self.last_kf_pts, self.pts)
+        parallax = self._parallax(r_rel, self._u(self.last_kf_pts), self._u(self.pts))
         if parallax > cfg.kf_parallax_px * self.px or n3d < cfg.kf_min_points:
             self._keyframe(img, pose)
 
@@ -660,20 +685,32 @@ class _Tracker:
 
         Why: see the module docstring (intrinsics that are off bend the image motion of turns).
         """
+        import os
+
         cfg, c = self.cfg, self.calib
         first = max(0, n - cfg.calib_window)
         c.start_run(n, self._view_span(first))
         free, start = c.trial(), self.cam
+        if "k1" in free and not c.scanned and self.replay is not None:
+            c.scanned = True  # once per clip: a first guess of k1 from the raw tracks of the segment's start
+            guess = scan_k1([img for _, img in self.replay.frames], self.cam, self.lk, cfg.init_parallax_px * 3 * self.px)
+            if os.environ.get("CWDBG"):
+                print("SCAN", len(self.replay.frames), guess)
+            if guess is not None and guess[1] < cfg.scan_gain:
+                self._set_camera(replace(self.cam, k1=guess[0]))  # the map was built without it: track again
+                self.replay.now = True
+                return
         while free:  # the camera in use holds the values of whatever is not free
             a = self._adjust(first, cfg.calib_iterations, free, max_points=cfg.calib_points)
             if a is None:
                 break
             drop = c.weak(a.result, free, cfg)
-            import os
             if os.environ.get("CWDBG"):
                 print("CAL", n, first, round(c.span, 1), free, {p: round(getattr(a.result.camera, "fx" if p == "f" else p), 4) for p in free}, {p: round(v, 5) for p, v in a.result.std.items()}, round(a.result.noise_px, 3), drop)
             if not drop:
                 if c.improves(a.result, free):
+                    if os.environ.get("CWDBG"):
+                        print("ADOPT", a.result.camera)
                     c.adopt(a.result, free)
                     if os.environ.get("CWNOPOSE"):
                         self._set_camera(a.result.camera)
@@ -798,6 +835,7 @@ class _Replay:
     camera: Intrinsics
     counters: dict[str, Any]
     frames: list[tuple[float, np.ndarray]]
+    now: bool = False  # to be tracked again at the end of this frame (the camera changed much)
 
 
 @dataclass
@@ -828,6 +866,7 @@ class _Calibration:
         # per free intrinsic: how its value in use was obtained, its std, and its std per pixel of noise
         self.state: dict[str, tuple[str, float, float]] = {p: ("fallback", prior.sigma[p], np.inf) for p in self.free}
         self.order = 0  # radial terms the last adopted run supported
+        self.scanned = False  # whether the epipolar scan for k1 has run
         self.runs = self.adopted = 0
         self.last_run: int | None = None  # keyframe count of this segment's last run
         self.span = 0.0  # view span of the last run's window (degrees)
@@ -855,8 +894,8 @@ class _Calibration:
     def new_segment(self) -> None:
         self.last_run, self.span = None, 0.0
 
-    def resume(self, n: int, span: float) -> None:
-        """After a replay: the schedule goes on from here (the frames replayed were calibrated on already)."""
+    def resume(self, n: int | None, span: float) -> None:
+        """After a replay: the schedule goes on from keyframe `n` (None: a run is due at once)."""
         self.last_run, self.span = n, span
 
     def moved(self, before: Intrinsics, now: Intrinsics) -> bool:
@@ -892,9 +931,12 @@ class _Calibration:
         return replace(camera, **{p: getattr(self.prior.mean, p) for p in drop if p in RADIAL})
 
     def improves(self, result: Adjustment, free: tuple[str, ...]) -> bool:
-        """Whether a run determines its main unknown (the focal length, else k1) better than the estimate in use,
-        by conditioning: posterior std per pixel of noise (the noise grows with a window's drift, which is no
-        lack of information about the camera)."""
+        """Whether a run is better than the estimate in use: it supports more radial terms, or as many and
+        determines its main unknown (the focal length, else k1) better, by conditioning: posterior std per pixel
+        of noise (the noise grows with a window's drift, which is no lack of information about the camera)."""
+        order = sum(p in RADIAL for p in free)
+        if order != self.order:
+            return order > self.order
         p = free[0]
         return result.std[p] / result.noise_px < self.state[p][2]
 

@@ -76,16 +76,22 @@ class CityConfig:
 
 @dataclass
 class CameraConfig:
-    """A pinhole camera rigidly mounted on the agent (OpenCV axes: x right, y down, z forward)."""
+    """A camera rigidly mounted on the agent (OpenCV axes: x right, y down, z forward): a pinhole, or a lens with
+    radial distortion (drawn through `sim.camera.Lens`)."""
 
     width: int = 320
     height: int = 240
     hfov_deg: float = 2 * math.degrees(math.atan(320.0 / 410.0))
-    """horizontal field of view; the default matches fx = 410 px at 640 px width (the paper's assumption)"""
+    """horizontal field of view (the angle between the rays at the left and right image edges); the default
+    matches fx = 410 px at 640 px width (the paper's assumption)"""
     height_m: float = 0.5
     """camera height above the ground (metres); ~0.5 for a quadruped, ~1.6 for a walking person"""
     pitch_deg: float = 0.0
     """camera pitch, positive looks up"""
+    k1: float = 0.0
+    """radial distortion of the lens (OpenCV's model, normalised units; < 0 barrel, as wide-angle lenses)"""
+    k2: float = 0.0
+    """fourth-order radial distortion"""
 
     def validate(self) -> None:
         if self.width < 16 or self.height < 16:
@@ -95,10 +101,6 @@ class CameraConfig:
         if not 0.1 <= self.height_m <= 3.0:
             raise ConfigError("camera.height_m must be in [0.1, 3] metres")
 
-    @property
-    def fx(self) -> float:
-        """Focal length in pixels (square pixels: fy = fx)."""
-        return self.width / 2.0 / math.tan(math.radians(self.hfov_deg) / 2.0)
 
 
 @dataclass

@@ -51,6 +51,9 @@ class View:
     people: PedestrianInstances | None
     annotate: bool = True
     agent_xy: np.ndarray | None = None
+    exposure: list[np.ndarray] | None = None
+    """more camera-to-world poses during the frame's exposure (motion blur): the frame is the mean of the
+    views from `pose` and these; annotations and depth are `pose`'s"""
 
 
 def record_views(
@@ -79,6 +82,11 @@ def record_views(
         frame = renderer.read()
         if view.annotate:
             pending = (view, WindowDepth(renderer.depth_window()))
+        if view.exposure:
+            acc = frame.astype(np.float32)
+            for p in view.exposure:
+                acc += renderer.render(p, k, width, height, view.t, view.people)
+            frame = np.round(acc / (1 + len(view.exposure))).astype(np.uint8)
         writer.write(frame)
         view = upcoming
     if pending is not None:

@@ -3,8 +3,10 @@
 `record_walks` writes, per video `<stem>` (a fresh city, light, fog, crowd and walker each):
 ```
 <out>/videos/<stem>.mp4               H.264, 30 fps by default (t = frame index / fps)
-<out>/videos/<stem>.intrinsics.json   {"fx", "fy", "cx", "cy"} pixels (read by `citywalker label`)
+<out>/videos/<stem>.intrinsics.json   {"fx", "fy", "cx", "cy", "k1", "k2"} (read by `citywalker label`); left out
+                                      with `hide_intrinsics`, so that the labeller must calibrate
 <out>/gt/<stem>.tum                   camera-to-world per frame, OpenCV axes, t in seconds of the video
+<out>/gt/<stem>.intrinsics.json       the true camera, always
 <out>/annotations/<stem>.jsonl        one row per frame (persons, lights, crossing), see sim.annotate
 <out>/meta/<stem>.json                city seed, look, walker parameters
 ```
@@ -33,7 +35,7 @@ from citywalker.config import ConfigError, to_dict
 from citywalker.dataset.format import ClipRecord, DatasetInfo, DatasetWriter
 from citywalker.progress import advance
 from citywalker.sim.annotate import Annotator
-from citywalker.sim.camera import camera_pose, intrinsics_of
+from citywalker.sim.camera import CAMERA_CLASSES, blend_pose, camera_pose, draw_camera, intrinsics_of
 from citywalker.sim.config import CameraConfig, LookConfig, SimConfig
 from citywalker.sim.crowd import Crowd, lerp_instances
 from citywalker.sim.drivers import CarDriver, HeadRig, PathFollower
@@ -52,6 +54,7 @@ CAR_HEIGHT_M = 1.35
 CROWD_HZ = 10.0
 SEGMENT_S = 2.0  # walking videos are encoded in segments this long (one key-frame interval), in parallel
 PARALLEL_MIN_S = 10.0  # shorter videos are drawn in the calling process: render processes take ~2 s to start
+BLUR_SUBFRAMES = 4  # views averaged into a motion-blurred frame
 
 
 @dataclass
@@ -92,7 +95,7 @@ def random_look(rng: np.random.Generator, textures: str = "procedural") -> LookC
 
 
 def intrinsics_json(k: Intrinsics) -> dict[str, float]:
-    return {"fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy}
+    return {"fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy, "k1": k.k1, "k2": k.k2}
 
 
 class CrowdClock:
@@ -151,6 +154,13 @@ class WalkJob(VideoJob):
     clip_minutes: float = 10.0
     driving_fraction: float = 0.0
     pedestrians: tuple[int, int] = (20, 220)
+    cameras: tuple[str, ...] = ()
+    """camera classes (`sim.camera.CAMERA_CLASSES`) cycled over the videos, each video's lens drawn from its
+    class; empty: every video a pinhole of `hfov_deg`"""
+    hide_intrinsics: bool = False
+    """leave the intrinsics sidecar out (the true camera is still in gt/), so that the labeller must calibrate"""
+    motion_blur: float = 0.0
+    """exposure as a fraction of the frame interval, drawn from BLUR_SUBFRAMES views along it (0 = off)"""
     processes: int = field(default_factory=lambda: min(os.cpu_count() or 1, 8))
     """render processes per video of at least PARALLEL_MIN_S (the frames and bytes are the same for any number;
     1 = draw in this one)"""
@@ -167,35 +177,33 @@ class WalkJob(VideoJob):
         for i in range(n):
             kind = "drive" if i in drive else "walk"
             dur = min(clip, total - i * clip)
-            out.append(
-                {
-                    "stem": f"{kind}_{self.seed}_{i:04d}",
-                    "kind": kind,
-                    "duration_s": round(dur, 3),
-                    "seed": [self.seed, i],
-                }
-            )
+            spec = {"stem": f"{kind}_{self.seed}_{i:04d}", "kind": kind, "duration_s": round(dur, 3), "seed": [self.seed, i]}
+            if self.cameras:
+                spec["camera"] = self.cameras[i % len(self.cameras)]
+            out.append(spec)
         return out
 
+    def validate(self) -> None:
+        bad = [c for c in self.cameras if c not in CAMERA_CLASSES]
+        if bad:
+            raise ConfigError(f"unknown camera class(es) {bad}; choose from {', '.join(CAMERA_CLASSES)}")
+        if not 0.0 <= self.motion_blur <= 1.0:
+            raise ConfigError("motion_blur must be between 0 and 1 (a fraction of the frame interval)")
 
-def _walk_done(out: FsPath, stem: str) -> bool:
-    return all(
-        p.exists()
-        for p in (
-            out / "videos" / f"{stem}.mp4",
-            out / "videos" / f"{stem}.intrinsics.json",
-            out / "gt" / f"{stem}.tum",
-            out / "annotations" / f"{stem}.jsonl",
-        )
-    )
+
+def _walk_done(out: FsPath, stem: str, hidden: bool) -> bool:
+    files = [out / "videos" / f"{stem}.mp4", out / "gt" / f"{stem}.tum", out / "gt" / f"{stem}.intrinsics.json"]
+    files += [out / "annotations" / f"{stem}.jsonl"] + ([] if hidden else [out / "videos" / f"{stem}.intrinsics.json"])
+    return all(p.exists() for p in files)
 
 
 def record_walks(job: WalkJob, progress: bool = True) -> list[dict[str, Any]]:
     """Record every planned video that is not already whole; returns one summary per video."""
+    job.validate()
     out = FsPath(job.out)
     summaries = []
     for spec in job.videos():
-        if _walk_done(out, spec["stem"]):
+        if _walk_done(out, spec["stem"], job.hide_intrinsics):
             summaries.append({**spec, "skipped": True})
             continue
         summaries.append(record_walk_video(job, spec, progress))
@@ -214,6 +222,8 @@ def record_walk_video(job: WalkJob, spec: dict[str, Any], progress: bool = True)
     city_seed = int(rng.integers(0, 2**31 - 1))
     n_peds = int(rng.integers(job.pedestrians[0], job.pedestrians[1] + 1))
     cam = CameraConfig(width=job.width, height=job.height, hfov_deg=job.hfov_deg, height_m=1.6)
+    if "camera" in spec:  # drawn from its own stream: the rest of the video is the same with or without
+        cam = draw_camera(np.random.default_rng(np.random.SeedSequence([*spec["seed"], 0xCA])), spec["camera"], cam)
     cfg = SimConfig(seed=city_seed, camera=cam, look=random_look(rng, job.textures), pedestrians=n_peds)
     cfg.validate()
     processes = job.processes if spec["duration_s"] >= PARALLEL_MIN_S else 1
@@ -229,6 +239,8 @@ def record_walk_video(job: WalkJob, spec: dict[str, Any], progress: bool = True)
         "city_seed": city_seed,
         "look": to_dict(cfg.look),
         "pedestrians": n_peds,
+        "camera": {"class": spec.get("camera", "pinhole"), "hfov_deg": cam.hfov_deg, "k1": cam.k1, "k2": cam.k2},
+        "motion_blur": job.motion_blur,
     }
     if spec["kind"] == "walk":
         speed = float(rng.uniform(*WALK_SPEED))
@@ -251,7 +263,7 @@ def record_walk_video(job: WalkJob, spec: dict[str, Any], progress: bool = True)
     setup_s = time.perf_counter() - started
 
     def views():
-        last_xy = None
+        last_xy, last_pose = None, None
         for i in tqdm(range(n_frames), desc=stem, unit="frame", disable=not progress, leave=False):
             t = i * dt
             people, walker_xy, walker_h = clock.at(t)
@@ -270,7 +282,12 @@ def record_walk_video(job: WalkJob, spec: dict[str, Any], progress: bool = True)
             times.append(t)
             poses.append(pose)
             advance(1)
-            yield View(t, pose, people, True, np.array(agent_xy, dtype=np.float64))
+            exposure = None
+            if job.motion_blur > 0 and last_pose is not None:  # the shutter was open since 1 − blur of the interval
+                steps = np.arange(1, BLUR_SUBFRAMES) / (BLUR_SUBFRAMES - 1)
+                exposure = [blend_pose(last_pose, pose, 1.0 - job.motion_blur * a) for a in steps]
+            last_pose = pose
+            yield View(t, pose, people, True, np.array(agent_xy, dtype=np.float64), exposure)
 
     try:
         with atomic_path(video) as tmp:
@@ -279,7 +296,9 @@ def record_walk_video(job: WalkJob, spec: dict[str, Any], progress: bool = True)
             rows = record_video(tmp, VideoSpec(cfg, job.fps), views(), segment, processes, draw)
             write_tum(out / "gt" / f"{stem}.tum", Trajectory(np.array(times), np.array(poses)))
             atomic_write_text(out / "annotations" / f"{stem}.jsonl", "".join(json.dumps(r) + "\n" for r in rows))
-            atomic_write_json(out / "videos" / f"{stem}.intrinsics.json", intrinsics_json(k))
+            atomic_write_json(out / "gt" / f"{stem}.intrinsics.json", intrinsics_json(k))
+            if not job.hide_intrinsics:
+                atomic_write_json(out / "videos" / f"{stem}.intrinsics.json", intrinsics_json(k))
             atomic_write_json(out / "meta" / f"{stem}.json", meta)
     finally:
         scene.close()

@@ -24,7 +24,7 @@ import numpy as np
 
 from citywalker.camera import Intrinsics
 from citywalker.errors import MissingDependencyError
-from citywalker.sim.camera import FAR_M, NEAR_M, depth_from_buffer, gl_projection, world_to_camera
+from citywalker.sim.camera import FAR_M, NEAR_M, Lens, depth_from_buffer, gl_projection, world_to_camera
 from citywalker.sim.config import LookConfig
 from citywalker.sim.meshes import PED_FLOATS, STATIC_FLOATS, city_geometry, pedestrian_mesh
 from citywalker.sim.world import World
@@ -324,6 +324,8 @@ class Renderer:
         self.tex.anisotropy = 1.0
         self._fbos: dict[tuple[int, int], object] = {}
         self._last_fbo = None
+        self._lenses: dict[tuple, Lens] = {}  # distorted cameras seen, with their pinhole views and maps
+        self._last_lens: Lens | None = None
         self._rgb_buf: bytearray | None = None
         self._gl_flush = _gl_flush(ctx)
         self._set_lighting()
@@ -438,6 +440,13 @@ class Renderer:
         rasteriser threads, which fill it while the caller does something else (the next simulation step, the
         annotations of the previous frame); `read` waits for the pixels.
         """
+        self._last_lens = None
+        if k.distorted:  # a real lens: a wider pinhole view, resampled into the frame when read
+            key = (k.fx, k.fy, k.cx, k.cy, k.k1, k.k2, k.k3, width, height)
+            if key not in self._lenses:
+                self._lenses[key] = Lens(k, (width, height))
+            self._last_lens = self._lenses[key]
+            k, (width, height) = self._last_lens.render, self._last_lens.render_size
         with self.ctx:  # make this context current: another renderer in the process may have switched it
             self._draw(pose, k, width, height, t, pedestrians)
             if self._gl_flush is not None:
@@ -508,7 +517,8 @@ class Renderer:
             self._rgb_buf = bytearray(w * h * 3)
         with self.ctx:
             fbo.read_into(self._rgb_buf, components=3, alignment=1)
-        return np.frombuffer(self._rgb_buf, np.uint8).reshape(h, w, 3)[::-1].copy()
+        frame = np.frombuffer(self._rgb_buf, np.uint8).reshape(h, w, 3)[::-1]
+        return self._last_lens.warp(frame) if self._last_lens is not None else frame.copy()
 
     def depth_window(self) -> np.ndarray:
         """The depth buffer of the last frame: window values in [0, 1], (H, W) float32, top row first.
@@ -518,7 +528,7 @@ class Renderer:
         buf = np.empty((h, w), np.float32)
         with self.ctx:
             fbo.read_into(buf, components=1, attachment=-1, dtype="f4", alignment=1)
-        return buf[::-1]
+        return self._last_lens.warp(buf[::-1], nearest=True) if self._last_lens is not None else buf[::-1]
 
     def depth(self) -> np.ndarray:
         """Metric depth z (H, W) along the optical axis of the last rendered frame, top row first."""
