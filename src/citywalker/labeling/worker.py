@@ -8,8 +8,11 @@ from __future__ import annotations
 
 import time
 import traceback
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
+
+import numpy as np
 
 from citywalker import __version__
 from citywalker.camera import Intrinsics
@@ -18,7 +21,7 @@ from citywalker.dataset.format import ClipRecord
 from citywalker.labeling.plan import ClipTask
 from citywalker.odometry import ClipSpan, build_backend, working_size
 from citywalker.trajectory import Trajectory
-from citywalker.video import VideoError, sample_frames
+from citywalker.video import SourceInfo, VideoError, crop_bars, sample_frames
 
 _BACKENDS: dict[tuple, Any] = {}  # one backend per process and parameter set, built once
 
@@ -73,26 +76,28 @@ def label_clip(task: ClipTask, s: LabelSettings) -> ClipOutcome:
     stated = info.stated(s.intrinsics, s.intrinsics_distortion)
     free = unknowns(s.calibrate, stated)
     record = ClipRecord(**base, width=info.width, height=info.height, fps=round(info.fps, 6), intrinsics=k_src)
+    box = None
     try:
         backend = _backend(s)
         size = working_size(info.width, info.height, backend.max_width)
-        k = k_src.scaled((info.width, info.height), size)
         counter = _Counter()
-        frames = (
-            counter.wrap(
-                sample_frames(
-                    info,
-                    s.pose_rate_hz,
-                    task.t_start,
-                    task.t_end,
-                    gray=backend.gray,
-                    size=None if size == (info.width, info.height) else size,
-                    threads=s.decoder_threads,
-                )
+        frames: Iterator[tuple[float, np.ndarray]] = iter(())
+        if backend.needs_frames:
+            sampled = sample_frames(
+                info,
+                s.pose_rate_hz,
+                task.t_start,
+                task.t_end,
+                gray=backend.gray,
+                size=None if size == (info.width, info.height) else size,
+                threads=s.decoder_threads,
             )
-            if backend.needs_frames
-            else iter(())
-        )
+            frames, box = crop_bars(counter.wrap(sampled))
+        view = _View(info, size, box)
+        if box is not None and k_origin.startswith("default"):  # the paper's camera, for the picture
+            k_src = view.to_source(Intrinsics.default_for(*view.picture))
+            record.intrinsics = k_src
+        k = view.to_working(k_src)
         result = backend.run(frames, k, ClipSpan(task.id, info.path, task.t_start, task.t_end, free))
     except (VideoError, ValueError, FileNotFoundError, RuntimeError) as e:
         return _failed(record, _one_line(e), t0)
@@ -111,16 +116,17 @@ def label_clip(task: ClipTask, s: LabelSettings) -> ClipOutcome:
         {**to_dict(g), "t_start": float(traj.t[g.start]), "t_end": float(traj.t[g.stop - 1])} for g in segments
     ]
     record.counts = {"frames": n_frames, "poses": len(traj), "segments": len(segments)}
-    camera = camera_meta(k_src, k_origin, stated, free, result.stats.get("calibration"), size, (info.width, info.height))
-    record.intrinsics = Intrinsics(*(camera[n] for n in ("fx", "fy", "cx", "cy", "k1", "k2", "k3")))
-    camera["calibrate"] = s.calibrate
+    calibration = result.stats.get("calibration")
+    final = view.to_source(Intrinsics(**calibration["camera"])) if calibration else k_src
+    record.intrinsics = final
     meta = {
         "producer": {"backend": s.backend, "params": backend.params(), "citywalker": __version__},
         "pose_rate_hz": s.pose_rate_hz,
         "intrinsics_origin": k_origin,
-        "camera": camera,
+        "camera": camera_meta(final, k_origin, stated, free, calibration) | {"calibrate": s.calibrate},
         "working_size": list(size),
         "working_intrinsics": to_dict(k),
+        "picture": None if box is None else {"box_working": list(box), "box_source": view.box_source()},
         "segments": seg_dicts,
         "quality": result.stats,
         "timing": {"wall_s": round(time.perf_counter() - t0, 3), "cpu_s": round(time.process_time() - c0, 3)},
@@ -143,22 +149,13 @@ def unknowns(mode: str, stated: set[str]) -> tuple[str, ...]:
 
 
 def camera_meta(
-    start: Intrinsics,
-    origin: str,
-    stated: set[str],
-    free: tuple[str, ...],
-    calibration: dict[str, Any] | None,
-    working: tuple[int, int],
-    source: tuple[int, int],
+    final: Intrinsics, origin: str, stated: set[str], free: tuple[str, ...], calibration: dict[str, Any] | None
 ) -> dict[str, Any]:
-    """The clip's camera in source pixels as labelled, and per intrinsic how it was obtained: "given" (a flag or
-    calibration file), "estimated" (from the images, with its std and confidence) or "fallback" (the default,
-    or the given value where the images could not tell)."""
-    final = start
+    """The clip's camera (`final`, source pixels) as labelled, and per intrinsic how it was obtained: "given" (a
+    flag or calibration file), "estimated" (from the images, with its std and confidence) or "fallback" (the
+    default, or the given value where the images could not tell)."""
     params: dict[str, dict[str, Any]] = {}
     found = (calibration or {}).get("params", {})
-    if calibration is not None:
-        final = Intrinsics(**calibration["camera"]).scaled(working, source)
     for p in INTRINSICS:
         given = ("focal" if p == "f" else "distortion") in stated
         value = final.fx if p == "f" else getattr(final, p)
@@ -171,6 +168,41 @@ def camera_meta(
         if p in free and p not in found:
             params[p]["note"] = "the VO backend does not estimate intrinsics"
     return {**to_dict(final), "origin": origin, "estimated": list(free), "params": params}
+
+
+@dataclass
+class _View:
+    """How the frames a backend sees relate to the source's: scaled to `size`, then cut to `box` (working
+    pixels, None: whole)."""
+
+    info: SourceInfo
+    size: tuple[int, int]
+    box: tuple[int, int, int, int] | None
+
+    @property
+    def source(self) -> tuple[int, int]:
+        return self.info.width, self.info.height
+
+    @property
+    def picture(self) -> tuple[int, int]:
+        """The picture's size in working pixels."""
+        return self.size if self.box is None else (self.box[2] - self.box[0], self.box[3] - self.box[1])
+
+    def box_source(self) -> list[int]:
+        sx, sy = self.source[0] / self.size[0], self.source[1] / self.size[1]
+        x0, y0, x1, y1 = self.box or (0, 0, *self.size)
+        return [round(x0 * sx), round(y0 * sy), round(x1 * sx), round(y1 * sy)]
+
+    def to_working(self, k: Intrinsics) -> Intrinsics:
+        """A camera in source pixels → the same in the pixels the backend sees."""
+        k = k.scaled(self.source, self.size)
+        return k if self.box is None else k.shifted(self.box[0], self.box[1])
+
+    def to_source(self, k: Intrinsics) -> Intrinsics:
+        """A camera in the pixels the backend sees → the same in source pixels."""
+        if self.box is not None:
+            k = k.shifted(-self.box[0], -self.box[1])
+        return k.scaled(self.size, self.source)
 
 
 class _Counter:

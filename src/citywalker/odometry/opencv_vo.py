@@ -41,6 +41,7 @@ from citywalker.odometry.radial_scan import scan_k1
 
 RADIAL = ("k1", "k2", "k3")  # radial distortion terms, in the order a self-calibration adds them
 MIN_CALIB_KEYFRAMES = 4  # fewer keyframes than this are never self-calibrated on
+CONDITIONING_MARGIN = 2.0  # see _Calibration.improves
 # the two fixed keyframes of a sliding adjustment window must be at least this share of its extent apart
 MIN_FIXED_BASELINE = 0.05
 
@@ -102,9 +103,10 @@ class OpenCVVOConfig:
         calib_points: map points (evenly spread) a self-calibration adjusts; the rest are refined after it.
         scan_gain: the first self-calibration of a clip starts from the k1 of an epipolar scan of raw tracks
             (`radial_scan`) when that lowers the scan's cost to this fraction of the start value's.
-        calib_replay_frames: the first frames of a segment are kept until this many; when a self-calibration
-            moved the camera by more than its standard deviation while they were tracked, they are tracked
-            again with the new camera (once per segment, at the latest when it ends).
+        calib_replay_frames: the first frames of a segment are kept until this many (or the segment ends); when
+            a self-calibration moved the camera by more than its standard deviation while they were tracked, they
+            are tracked again with the new camera and calibrated on again.
+        calib_replays: most times a segment's first frames are tracked again.
         std_inflation: factor on the adjustment's posterior standard deviations of intrinsics before they are
             judged or reported (tracks are not independent measurements; docs/labeling.md).
         seed: OpenCV's random seed for RANSAC, set at the start of every clip (reproducible poses).
@@ -151,6 +153,7 @@ class OpenCVVOConfig:
     std_inflation: float = 4.0
     calib_points: int = 1000
     calib_replay_frames: int = 64
+    calib_replays: int = 2
     scan_gain: float = 0.8
     seed: int = 0
     max_width: int | None = 1280
@@ -323,7 +326,7 @@ class _Tracker:
         self.prev = img
         rp = self.replay
         if rp is not None and not self.replaying:
-            if rp.now:  # the k1 scan changed the camera: these frames again, now, with it
+            if rp.now and rp.replays < self.cfg.calib_replays:  # the k1 scan changed the camera: again, now
                 self._replay(rp, keep=True)
             elif len(rp.frames) >= self.cfg.calib_replay_frames:
                 self._replay_if_moved()
@@ -334,15 +337,19 @@ class _Tracker:
         return out | {"tracked": list(self.tracked), "inlier_ratio": list(self.inlier_ratio)}
 
     def _replay_if_moved(self) -> None:
-        """The segment's first frames are let go (the buffer is full, or the segment ends): first tracked again
-        if the camera moved beyond its uncertainty while they were tracked (a self-calibration adopted since).
-        A segment not yet calibrated on is calibrated first, while the frames are there for the k1 scan."""
-        n = len(self.kfs)
-        if self.state == "track" and self.calib.last_run is None and n >= MIN_CALIB_KEYFRAMES and self.calib.free:
-            self._calibrate(n)
+        """The segment's first frames are let go (the buffer is full, or the segment ends). Before that, while
+        the camera moved beyond its uncertainty since they were tracked, they are calibrated on and tracked
+        again, up to `calib_replays` times in all: a map built with one camera keeps the tracks that camera
+        explains and loses the others, so each estimate leans towards the camera it was tracked with, and
+        tracking again with the new one lets the next estimate see what the old one had lost."""
         rp = self.replay
-        if rp is not None and self.calib.moved(rp.camera, self.cam):
-            self._replay(rp, keep=False)
+        while rp is not None:
+            n = len(self.kfs)
+            if self.state == "track" and self.calib.free and n >= MIN_CALIB_KEYFRAMES and self.calib.last_run != n:
+                self._calibrate(n)
+            if rp.replays >= self.cfg.calib_replays or not self.calib.moved(rp.camera, self.cam):
+                break
+            self._replay(rp, keep=True)
         self.replay = None
 
     def _replay(self, rp: _Replay, keep: bool) -> None:
@@ -360,7 +367,7 @@ class _Tracker:
         for t, img in rp.frames:
             self.step(t, img)
         self.replaying = False
-        rp.now, rp.camera = False, self.cam
+        rp.now, rp.camera, rp.replays = False, self.cam, rp.replays + 1
         self.replay = rp if keep else None
         n = len(self.kfs)
         self.calib.resume(None if keep else n, self._view_span(max(0, n - self.cfg.calib_window)))
@@ -836,6 +843,7 @@ class _Replay:
     counters: dict[str, Any]
     frames: list[tuple[float, np.ndarray]]
     now: bool = False  # to be tracked again at the end of this frame (the camera changed much)
+    replays: int = 0  # how often they were tracked again
 
 
 @dataclass
@@ -931,14 +939,16 @@ class _Calibration:
         return replace(camera, **{p: getattr(self.prior.mean, p) for p in drop if p in RADIAL})
 
     def improves(self, result: Adjustment, free: tuple[str, ...]) -> bool:
-        """Whether a run is better than the estimate in use: it supports more radial terms, or as many and
-        determines its main unknown (the focal length, else k1) better, by conditioning: posterior std per pixel
-        of noise (the noise grows with a window's drift, which is no lack of information about the camera)."""
+        """Whether a run replaces the estimate in use: it supports more radial terms, or as many and determines
+        its main unknown (the focal length, else k1) at least 1 / CONDITIONING_MARGIN as well, by conditioning:
+        posterior std per pixel of noise (the noise grows with a window's drift, which is no lack of information
+        about the camera). The margin lets a newer window, tracked with a better camera, take over from one as
+        informative (each estimate leans towards the camera its map was built with)."""
         order = sum(p in RADIAL for p in free)
         if order != self.order:
             return order > self.order
         p = free[0]
-        return result.std[p] / result.noise_px < self.state[p][2]
+        return result.std[p] / result.noise_px < CONDITIONING_MARGIN * self.state[p][2]
 
     def adopt(self, result: Adjustment, free: tuple[str, ...]) -> None:
         """Take a run that ended with `free` determined: those are estimated now, radial terms above them are

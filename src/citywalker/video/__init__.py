@@ -10,10 +10,22 @@ for t, rgb in read_frames_at(info, [0.0, 0.2, 0.4]):   # the frame on screen at 
 for t, gray in sample_frames(info, rate_hz=5.0, gray=True):   # the pose-rate grid, each frame once
     ...
 ```
-Time is seconds in the source (videos: 0 = the first frame; image folders: `times.txt`).
+Time is seconds in the source (videos: 0 = the first frame; image folders: `times.txt`). Frames are as displayed
+(a phone video's rotation applied); `crop_bars` cuts letterboxed frames to their picture.
 """
 
+from citywalker.video.letterbox import content_box, crop_bars
 from citywalker.video.reader import TIME_EPS, read_frames_at, sample_frames, sample_times
 from citywalker.video.source import SourceInfo, VideoError, probe
 
-__all__ = ["TIME_EPS", "SourceInfo", "VideoError", "probe", "read_frames_at", "sample_frames", "sample_times"]
+__all__ = [
+    "TIME_EPS",
+    "SourceInfo",
+    "VideoError",
+    "content_box",
+    "crop_bars",
+    "probe",
+    "read_frames_at",
+    "sample_frames",
+    "sample_times",
+]

@@ -156,9 +156,13 @@ def _read_video(
         frames = _VideoFrames(container, stream, info)
         fmt = "gray" if gray else "rgb24"
         width, height = size if size is not None else (None, None)
+        turns = info.rotation // 90
+        if turns % 2 and size is not None:
+            width, height = height, width  # the decoder scales the stored (sideways) frame
 
         def convert(frame) -> np.ndarray:
-            return frame.to_ndarray(format=fmt, width=width, height=height)
+            img = frame.to_ndarray(format=fmt, width=width, height=height)
+            return np.ascontiguousarray(np.rot90(img, turns)) if turns else img
 
         seek_to = t_req if t_req > SEEK_MIN_S else None
         held = frames.first(seek_to)  # (t, av frame) at or before t_req, or the first frame of the stream

@@ -47,6 +47,9 @@ class SourceInfo:
         t_start: time of the first frame (0 for videos, see the module docstring).
         t_end: end of the source in seconds: the last frame stays shown until t_end.
         n_frames: frame count if the container states it, else None.
+        rotation: degrees (0, 90, 180, 270) a video's decoded frames are turned counter-clockwise for display
+            (its display matrix: phones store upright videos sideways); frames are read as displayed, and
+            width, height and intrinsics are those of the displayed frames.
         intrinsics: calibration found in a file, None when there is none (see `camera`).
         intrinsics_origin: which file gave `intrinsics`.
         distortion_stated: whether that file states the lens distortion too (a sidecar with k1; KITTI's
@@ -68,6 +71,7 @@ class SourceInfo:
     distortion_stated: bool = False
     times: np.ndarray | None = None
     files: list[Path] | None = None
+    rotation: int = 0
 
     @property
     def duration(self) -> float:
@@ -143,14 +147,31 @@ def _probe_video(path: Path) -> SourceInfo:
             duration = n_frames / fps
         if fps <= 0 and n_frames and duration > 0:
             fps = n_frames / duration
+        rotation = _display_rotation(container, stream)
     if duration <= 0:
         raise VideoError(f"{path}: the container states no duration (zero-length or broken stream)")
-    info = SourceInfo(path, "video", width, height, fps, 0.0, duration, n_frames)
+    if rotation in (90, 270):
+        width, height = height, width
+    info = SourceInfo(path, "video", width, height, fps, 0.0, duration, n_frames, rotation=rotation)
     side = path.with_name(path.stem + ".intrinsics.json")
     if side.exists():
         info.intrinsics, info.distortion_stated = read_intrinsics_json(side)
         info.intrinsics_origin = side.name
     return info
+
+
+def _display_rotation(container, stream) -> int:
+    """Degrees (0, 90, 180, 270) the stream's frames are turned counter-clockwise for display: the display
+    matrix of its first frame (phones store upright videos sideways with one); 0 when none decodes."""
+    import av
+
+    try:
+        for packet in container.demux(stream):
+            for frame in packet.decode():
+                return int(round((frame.rotation or 0) / 90.0)) % 4 * 90
+    except av.FFmpegError:
+        pass
+    return 0
 
 
 def read_intrinsics_json(p: Path) -> tuple[Intrinsics, bool]:
