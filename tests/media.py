@@ -64,6 +64,25 @@ def write_video(
     return path
 
 
+def set_display_rotation(path: Path, clockwise_deg: int) -> Path:
+    """Write the matrix of an MP4's first track header (`tkhd`) as a phone does for a video filmed upright:
+    the stored frames are shown turned `clockwise_deg` (90, 180, 270) clockwise (ISO/IEC 14496-12 §8.3.2)."""
+    import struct
+
+    one, w = 1 << 16, 1 << 30  # 16.16 and 2.30 fixed point
+    cos, sin = {90: (0, 1), 180: (-1, 0), 270: (0, -1)}[clockwise_deg]
+    matrix = (cos * one, sin * one, 0, -sin * one, cos * one, 0, 0, 0, w)
+    data = bytearray(path.read_bytes())
+    i = data.find(b"tkhd")
+    v1 = data[i + 4] == 1
+    # after the box type: version/flags, creation and modification time, track id, reserved, duration,
+    # reserved (8), layer, alternate group, volume, reserved (2 each), then the 3×3 matrix
+    at = i + 4 + 4 + (16 if v1 else 8) + 4 + 4 + (8 if v1 else 4) + 8 + 8
+    data[at : at + 36] = struct.pack(">9i", *matrix)
+    path.write_bytes(bytes(data))
+    return path
+
+
 def write_audio_only(path: Path, seconds: float = 1.0) -> Path:
     container = av.open(str(path), "w")
     stream = container.add_stream("aac", rate=16000)

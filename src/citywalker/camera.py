@@ -48,7 +48,9 @@ class Intrinsics:
         """These intrinsics at `src` (width, height) pixels → the same camera at `dst` pixels (pixel centres at
         +0.5, so a resize maps centre to centre); the distortion, in normalised units, stays."""
         sx, sy = dst[0] / src[0], dst[1] / src[1]
-        return replace(self, fx=self.fx * sx, fy=self.fy * sy, cx=(self.cx + 0.5) * sx - 0.5, cy=(self.cy + 0.5) * sy - 0.5)
+        return replace(
+            self, fx=self.fx * sx, fy=self.fy * sy, cx=(self.cx + 0.5) * sx - 0.5, cy=(self.cy + 0.5) * sy - 0.5
+        )
 
     def shifted(self, dx: float, dy: float) -> Intrinsics:
         """The same camera with the image origin moved by (dx, dy) pixels: a crop whose top-left corner was at

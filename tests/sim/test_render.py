@@ -6,8 +6,9 @@ import math
 
 import numpy as np
 
+from citywalker.sim import CameraConfig
 from citywalker.sim.annotate import Annotator
-from citywalker.sim.camera import camera_pose, project
+from citywalker.sim.camera import CAMERA_CLASSES, camera_pose, draw_camera, intrinsics_of, project
 from citywalker.sim.renderer import PedestrianInstances, RendererUnavailable, create_context
 
 
@@ -75,6 +76,49 @@ def test_projected_person_lands_where_it_was_drawn(env):
     uv, _ = project(np.array([[px, py, 0.15 + 1.75]]), pose, k)
     assert abs(uv[0, 1] - drawn[1]) < 2.5
     assert row["persons"][0]["dist"] == round(math.hypot(px - x, py - y), 2)
+
+
+def test_lens_classes_see_their_field_of_view():
+    """Each class's lens: the rays ±hfov/2 off the axis meet the left and right image edges, and its k1, k2 lie
+    in the class's range."""
+    rng = np.random.default_rng(1)
+    for kind, (fov, k1s, k2s) in CAMERA_CLASSES.items():
+        cam = draw_camera(rng, kind, CameraConfig(width=640, height=360))
+        k = intrinsics_of(cam)
+        edge = math.tan(math.radians(cam.hfov_deg) / 2)
+        uv = k.normalised_to_pixels(np.array([[-edge, 0.0], [edge, 0.0]]))
+        assert np.allclose(uv[:, 0], [0.0, 640.0], atol=1e-6) and np.allclose(uv[:, 1], 180.0)
+        assert fov[0] <= cam.hfov_deg <= fov[1] and k1s[0] <= k.k1 <= k1s[1] and k2s[0] <= k.k2 <= k2s[1]
+
+
+def test_a_distorted_lens_draws_where_its_model_projects(env):
+    """A barrel lens is drawn through a wider pinhole view resampled by the distortion: a person off the axis
+    moves, from where a pinhole of the same focal length draws them, by what `project` with k1, k2 says, and the
+    annotated box (projected with the lens) holds the drawn person."""
+    x, y, pose = _street_view(env)
+    c = env.cfg.camera
+    lens = intrinsics_of(CameraConfig(width=c.width, height=c.height, hfov_deg=100.0, k1=-0.25, k2=0.05))
+    px, py = x + 2.2, y + 4.0
+    waist = np.array([[px, py, 0.15 + 0.9]])  # on the body's axis
+    centre, projected, masks = [], [], []
+    for k in (lens, lens.pinhole()):
+        empty = env.renderer.render(pose, k, c.width, c.height, 0.0, _person(px, py - 1000, 0.15))
+        frame = env.renderer.render(pose, k, c.width, c.height, 0.0, _person(px, py, 0.15))
+        mask = np.abs(frame.astype(int) - empty.astype(int)).sum(axis=2) > 0
+        masks.append(mask)
+        uv, _ = project(waist, pose, k)
+        across = np.nonzero(mask[int(uv[0, 1])])[0]
+        centre.append((across.min() + across.max() + 1) / 2)
+        projected.append(uv[0, 0])
+    moved, predicted = centre[0] - centre[1], projected[0] - projected[1]
+    assert predicted < -5 and abs(moved - predicted) < 1.5
+    people = _person(px, py, 0.15)
+    env.renderer.render(pose, lens, c.width, c.height, 0.0, people)
+    depth = env.renderer.depth()
+    assert depth.shape == (c.height, c.width)
+    rows, cols = np.nonzero(masks[0])
+    box = Annotator(env.world).frame(0.0, pose, lens, c.width, c.height, people, depth)["persons"][0]["box"]
+    assert cols.min() >= box[0] - 1 and cols.max() + 1 <= box[2] + 1 and rows.max() + 1 <= box[3] + 1
 
 
 def test_depth_of_a_wall_matches_the_geometry(env):

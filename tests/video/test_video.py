@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from citywalker.camera import Intrinsics
-from citywalker.video import VideoError, probe, read_frames_at, sample_frames, sample_times
-from media import frame_index, write_audio_only, write_video
+from citywalker.video import VideoError, content_box, crop_bars, probe, read_frames_at, sample_frames, sample_times
+from media import frame_index, index_frame, set_display_rotation, write_audio_only, write_frames, write_video
 
 
 def expected_index(pts: np.ndarray, t: float) -> int:
@@ -100,6 +100,44 @@ def test_sidecar_and_default_intrinsics(tmp_path):
     (tmp_path / "walk.intrinsics.json").write_text(json.dumps({"fx": 300, "fy": 301, "cx": 150, "cy": 95}))
     k, origin = probe(path).camera()
     assert origin == "walk.intrinsics.json" and (k.fx, k.fy, k.cx, k.cy) == (300, 301, 150, 95)
+
+
+@pytest.mark.parametrize("clockwise", [90, 270])
+def test_portrait_phone_video_is_read_upright(tmp_path, clockwise):
+    """A phone stores an upright (portrait) video sideways with a display matrix; frames come out as shown, also
+    when scaled, with the displayed size in `SourceInfo`."""
+    upright = [index_frame(i, 96, 192) for i in range(6)]
+    stored = [np.ascontiguousarray(np.rot90(f, clockwise // 90)) for f in upright]  # undone by the matrix
+    path = set_display_rotation(write_frames(tmp_path / "phone.mp4", stored, np.arange(6) * 0.04), clockwise)
+    info = probe(path)
+    assert (info.width, info.height, info.rotation) == (96, 192, 360 - clockwise)
+    k, _ = info.camera()
+    assert (k.cx, k.cy) == (48.0, 96.0)
+    got = list(read_frames_at(info, np.arange(6) * 0.04))
+    assert [frame_index(f) for _, f in got] == list(range(6))
+    assert np.abs(got[2][1].astype(int) - upright[2]).mean() < 6
+    small = list(sample_frames(info, 12.5, size=(48, 96), gray=True))
+    assert small[0][1].shape == (96, 48) and [frame_index(f) for _, f in small] == [0, 2, 4]
+
+
+def test_letterbox_and_pillarbox_are_cut_to_the_picture():
+    rng = np.random.default_rng(0)
+
+    def framed(box, shape=(90, 160)):
+        img = np.full(shape, 16, np.uint8)  # video black
+        x0, y0, x1, y1 = box
+        img[y0:y1, x0:x1] = rng.integers(20, 255, (y1 - y0, x1 - x0))
+        img[y0:y1, x0:x1][:, :4] = 30  # a dark picture edge stays picture
+        return img
+
+    assert content_box([framed((0, 12, 160, 78)) for _ in range(3)]) == (0, 12, 160, 78)
+    assert content_box([framed((40, 0, 120, 90)) for _ in range(3)]) == (40, 0, 120, 90)
+    assert content_box([framed((0, 0, 160, 90))]) is None
+    assert content_box([framed((0, 1, 160, 90))]) is None  # a one-row fringe is no bar
+    frames, box = crop_bars(iter([(0.1 * i, framed((20, 10, 140, 80))) for i in range(8)]))
+    got = list(frames)
+    assert box == (20, 10, 140, 80) and len(got) == 8 and got[7][0] == pytest.approx(0.7)
+    assert all(img.shape == (70, 120) for _, img in got)
 
 
 @pytest.mark.parametrize("kind", ["empty", "garbage", "audio", "still", "truncated", "missing"])

@@ -106,7 +106,16 @@ class JobSummary:
 def label_identity(cfg: LabelConfig, backend_params: dict[str, Any]) -> Identity:
     """What makes a dataset's labels: the VO backend and its resolved parameters, the rates, the clip cutting,
     the camera given and what of it is estimated (how many workers ran it does not matter)."""
-    keep = ("vo", "pose_rate_hz", "label_rate_hz", "clip_seconds", "min_clip_seconds", "intrinsics", "calibrate", "kind")
+    keep = (
+        "vo",
+        "pose_rate_hz",
+        "label_rate_hz",
+        "clip_seconds",
+        "min_clip_seconds",
+        "intrinsics",
+        "calibrate",
+        "kind",
+    )
     settings = {k: getattr(cfg, k) for k in keep} | {"vo_params": backend_params}
     return Identity("labelling", to_dict(settings))
 

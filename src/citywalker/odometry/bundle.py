@@ -26,7 +26,13 @@ import numpy as np
 
 from citywalker.camera import Intrinsics
 
-INTRINSIC_DIMS = {"f": 1, "c": 2, "k1": 1, "k2": 1, "k3": 1}  # the intrinsics a self-calibration can free, in this order
+INTRINSIC_DIMS = {
+    "f": 1,
+    "c": 2,
+    "k1": 1,
+    "k2": 1,
+    "k3": 1,
+}  # the intrinsics a self-calibration can free, in this order
 NOISE_FLOOR_PX = 0.05  # the pixel noise estimate never goes below this (a perfect synthetic fit)
 OUTSIDE_PX = 10.0  # the error an observation beyond the lens model's one-to-one radius counts as
 
@@ -149,7 +155,9 @@ def bundle_adjust(
         res[~inside] = 0.0
         return res, xc, inside
 
-    def robust_cost(res: np.ndarray, th: np.ndarray, noise: float, inside: np.ndarray) -> tuple[float, float, np.ndarray]:
+    def robust_cost(
+        res: np.ndarray, th: np.ndarray, noise: float, inside: np.ndarray
+    ) -> tuple[float, float, np.ndarray]:
         e = np.where(inside, np.linalg.norm(res, axis=1), OUTSIDE_PX)
         w = np.where(e <= huber_px, 1.0, huber_px / np.maximum(e, 1e-12)) * inside
         data = float(np.where(e <= huber_px, 0.5 * e**2, huber_px * (e - 0.5 * huber_px)).sum())

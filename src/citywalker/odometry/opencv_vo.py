@@ -260,6 +260,7 @@ class _Tracker:
             if len(self.seg_t) >= self.cfg.min_segment_poses:
                 wc = np.array([_inv34(p) for p in self._final_poses()])
                 import os
+
                 if os.environ.get("CWKF"):
                     np.save(os.environ["CWKF"], np.array([self.seg_t[r] for r in self.kf_row]))
                 self.segments.append(TrackedSegment(np.array(self.seg_t), wc, reason))
@@ -356,6 +357,7 @@ class _Tracker:
         """Track `rp`'s frames again from the segment's start with the camera in use (the statistics as before
         them); with `keep` the frames stay for one more replay, once the camera is better known."""
         import os
+
         if os.environ.get("CWDBG"):
             print("REPLAY", len(rp.frames), keep, self.cam)
         for k, v in rp.counters.items():
@@ -700,7 +702,9 @@ class _Tracker:
         free, start = c.trial(), self.cam
         if "k1" in free and not c.scanned and self.replay is not None:
             c.scanned = True  # once per clip: a first guess of k1 from the raw tracks of the segment's start
-            guess = scan_k1([img for _, img in self.replay.frames], self.cam, self.lk, cfg.init_parallax_px * 3 * self.px)
+            guess = scan_k1(
+                [img for _, img in self.replay.frames], self.cam, self.lk, cfg.init_parallax_px * 3 * self.px
+            )
             if os.environ.get("CWDBG"):
                 print("SCAN", len(self.replay.frames), guess)
             if guess is not None and guess[1] < cfg.scan_gain:
@@ -713,7 +717,17 @@ class _Tracker:
                 break
             drop = c.weak(a.result, free, cfg)
             if os.environ.get("CWDBG"):
-                print("CAL", n, first, round(c.span, 1), free, {p: round(getattr(a.result.camera, "fx" if p == "f" else p), 4) for p in free}, {p: round(v, 5) for p, v in a.result.std.items()}, round(a.result.noise_px, 3), drop)
+                print(
+                    "CAL",
+                    n,
+                    first,
+                    round(c.span, 1),
+                    free,
+                    {p: round(getattr(a.result.camera, "fx" if p == "f" else p), 4) for p in free},
+                    {p: round(v, 5) for p, v in a.result.std.items()},
+                    round(a.result.noise_px, 3),
+                    drop,
+                )
             if not drop:
                 if c.improves(a.result, free):
                     if os.environ.get("CWDBG"):

@@ -70,8 +70,9 @@ def scan_k1(
     if not pairs:
         return None
     values = np.union1d(SCAN_K1, [camera.k1])
-    costs = np.array([sum(epipolar_cost(a, b, replace(camera, k1=float(v), k2=0.0, k3=0.0)) for a, b in pairs)
-                      for v in values])
+    costs = np.array(
+        [sum(epipolar_cost(a, b, replace(camera, k1=float(v), k2=0.0, k3=0.0)) for a, b in pairs) for v in values]
+    )
     i = int(np.clip(np.argmin(costs), 1, len(values) - 2))
     c0, c1, c2 = costs[i - 1 : i + 2]
     v0, v1, v2 = values[i - 1 : i + 2]

@@ -34,13 +34,17 @@ def intrinsics_of(cam: CameraConfig) -> Intrinsics:
     lens = Intrinsics(1.0, 1.0, 0.0, 0.0, cam.k1, cam.k2)
     edge_seen = float(edge * lens.distortion_factor(edge * edge))
     if not edge < lens.max_radius() or edge_seen <= 0:
-        raise ConfigError(f"camera: k1 = {cam.k1}, k2 = {cam.k2} fold the image before its edge at hfov {cam.hfov_deg}°")
+        raise ConfigError(
+            f"camera: k1 = {cam.k1}, k2 = {cam.k2} fold the image before its edge at hfov {cam.hfov_deg}°"
+        )
     f = cam.width / 2.0 / edge_seen
     k = Intrinsics(f, f, cam.width / 2.0, cam.height / 2.0, cam.k1, cam.k2)
     corner = np.array([[0.0, 0.0]])
     r_corner = float(np.linalg.norm(k.pixels_to_normalised(corner)))
     if r_corner >= 0.999 * k.max_radius() or math.degrees(math.atan(r_corner)) > MAX_RAY_DEG:
-        raise ConfigError(f"camera: k1 = {cam.k1}, k2 = {cam.k2} at hfov {cam.hfov_deg}° leave no lens model at the corners")
+        raise ConfigError(
+            f"camera: k1 = {cam.k1}, k2 = {cam.k2} at hfov {cam.hfov_deg}° leave no lens model at the corners"
+        )
     return k
 
 

@@ -102,7 +102,6 @@ class CameraConfig:
             raise ConfigError("camera.height_m must be in [0.1, 3] metres")
 
 
-
 @dataclass
 class LookConfig:
     """Lighting and atmosphere (web videos vary in all of these)."""

@@ -177,7 +177,12 @@ class WalkJob(VideoJob):
         for i in range(n):
             kind = "drive" if i in drive else "walk"
             dur = min(clip, total - i * clip)
-            spec = {"stem": f"{kind}_{self.seed}_{i:04d}", "kind": kind, "duration_s": round(dur, 3), "seed": [self.seed, i]}
+            spec = {
+                "stem": f"{kind}_{self.seed}_{i:04d}",
+                "kind": kind,
+                "duration_s": round(dur, 3),
+                "seed": [self.seed, i],
+            }
             if self.cameras:
                 spec["camera"] = self.cameras[i % len(self.cameras)]
             out.append(spec)
