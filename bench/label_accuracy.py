@@ -13,7 +13,8 @@ Simulated: `--sim-videos` walks and drives (every fourth a drive) recorded here 
 cycled over the classes normal, wide and fisheye (field of view and distortion drawn per video), the sidecar
 left out (`hide_intrinsics`); the truth is `gt/<stem>.intrinsics.json` and `gt/<stem>.tum`.
 
-    python bench/label_accuracy.py [--rate 5] [--sim-videos 12] [--sim-seconds 20] [--cases kitti07 ...]
+    python bench/label_accuracy.py [--rate 5] [--sim-videos 12] [--sim-seconds 20] [--sim-fps 10] [--sim-blur 0]
+                                   [--cases kitti07 ...]
                                    [--vo-param KEY=VALUE ...] [--workers 1] [--keep DIR]
 
 The last line of standard output is the JSON (one line per case is printed before it).
@@ -28,6 +29,7 @@ import platform
 import statistics
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -95,7 +97,8 @@ def score(ds: Dataset, gt: Trajectory | None, truth: Intrinsics | None, wall_s: 
         out["focal_confidence"] = cam["params"]["f"].get("confidence")
         if truth is not None:
             out["focal_error_percent"] = round(100 * abs(cam["fx"] / truth.fx - 1), 3)
-            out["k1_error"] = round(abs(cam["k1"] - truth.k1), 4)
+            if np.isfinite(truth.k1):  # KITTI's residual distortion is not known
+                out["k1_error"] = round(abs(cam["k1"] - truth.k1), 4)
     if gt is not None and ok:
         errs = [evaluate(seg, gt) for r in ok for seg in ds.segment_trajectories(r.id) if len(seg) >= 3]
         n = sum(e.pairs for e in errs)
@@ -122,10 +125,13 @@ def real_case(name: str, tmp: Path, cfg: LabelConfig) -> dict[str, Any]:
         gt, truth = read_tum(folder / "groundtruth.tum"), _vamr_camera(folder)
         unknown, known, known_cfg = _linked(folder, tmp / "vamr-src", None), _linked(folder, tmp / "vamr-k", truth), cfg
     else:
-        gt, truth = read_kitti(folder / "poses.txt", folder / "times.txt"), _kitti_p0(folder)
+        gt = read_kitti(folder / "poses.txt", folder / "times.txt")
+        truth = replace(_kitti_p0(folder), k1=float("nan"), k2=float("nan"))
         unknown, known = folder, folder
         known_cfg = LabelConfig(**{**vars(cfg), "calibrate": "never"})
-    res["truth"] = {"fx": round(truth.fx, 3), "k1": round(truth.k1, 4), "k2": round(truth.k2, 4)}
+    res["truth"] = {"fx": round(truth.fx, 3)} | (
+        {"k1": round(truth.k1, 4), "k2": round(truth.k2, 4)} if name == "vamr" else {}
+    )
     ds, dt = label(unknown, tmp / f"{name}-default", cfg)
     res["default"] = score(ds, gt, truth, dt)
     ds, dt = label(known, tmp / f"{name}-known", known_cfg)
@@ -133,7 +139,7 @@ def real_case(name: str, tmp: Path, cfg: LabelConfig) -> dict[str, Any]:
     return res
 
 
-def record_sim(out: Path, n: int, seconds: float, seed: int) -> list[str]:
+def record_sim(out: Path, n: int, seconds: float, seed: int, fps: int, blur: float) -> list[str]:
     from citywalker.sim.recorder import WalkJob, record_walks
 
     job = WalkJob(
@@ -144,6 +150,8 @@ def record_sim(out: Path, n: int, seconds: float, seed: int) -> list[str]:
         driving_fraction=0.25,
         cameras=CLASSES,
         hide_intrinsics=True,
+        fps=fps,
+        motion_blur=blur,
         processes=1,
     )
     return [s["stem"] for s in record_walks(job, progress=False)]
@@ -186,6 +194,8 @@ def main() -> None:
     ap.add_argument("--cases", nargs="+", default=list(REAL), choices=REAL, help="real sequences to label")
     ap.add_argument("--sim-videos", type=int, default=12, help="simulated videos with hidden cameras (0: none)")
     ap.add_argument("--sim-seconds", type=float, default=20.0, help="length of each simulated video")
+    ap.add_argument("--sim-fps", type=int, default=10, help="frame rate of the simulated videos")
+    ap.add_argument("--sim-blur", type=float, default=0.0, help="motion blur of the simulated videos (exposure)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--vo-param", action="append", default=[], metavar="KEY=VALUE", help="opencv VO parameter")
     ap.add_argument("--workers", type=int, default=1)
@@ -206,7 +216,7 @@ def main() -> None:
         sim_s = 0.0
         if args.sim_videos:
             ts = time.perf_counter()
-            stems = record_sim(tmp / "sim", args.sim_videos, args.sim_seconds, args.seed)
+            stems = record_sim(tmp / "sim", args.sim_videos, args.sim_seconds, args.seed, args.sim_fps, args.sim_blur)
             sim_s = time.perf_counter() - ts
             for stem in stems:
                 sim_rows.append(sim_case(stem, tmp / "sim", tmp, cfg))
@@ -224,6 +234,8 @@ def main() -> None:
         result["sim"] = {
             "videos": args.sim_videos,
             "seconds_each": args.sim_seconds,
+            "fps": args.sim_fps,
+            "motion_blur": args.sim_blur,
             "record_s": round(sim_s, 1),
             "default": summarise(sim_rows, "default"),
             "known_camera": summarise(sim_rows, "known_camera"),

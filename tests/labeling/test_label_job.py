@@ -18,6 +18,7 @@ from citywalker.camera import Intrinsics
 from citywalker.config import to_dict
 from citywalker.dataset.format import Dataset
 from citywalker.labeling import LabelConfig, clip_spans, plan_clips, run_label_job
+from citywalker.labeling.worker import unknowns
 from citywalker.odometry import evaluate
 from citywalker.trajectory import Trajectory, read_kitti, write_tum
 from media import kitti_frames, write_audio_only, write_frames, write_video
@@ -76,6 +77,17 @@ def test_kitti_with_opencv_matches_ground_truth(kitti07, tmp_path):
     assert e.ate_percent <= 0.25 and e.ate_rmse <= 0.1  # the goal; measured 0.095 % (0.036 m), see docs/labeling.md
     meta = ds.meta(rec.id)
     assert meta["intrinsics_origin"].startswith("calib.txt") and meta["quality"]["tracked_points_mean"] > 100
+    cam = meta["camera"]  # calib.txt states the focal length, not the lens distortion: that is estimated
+    assert cam["calibrate"] == "auto" and cam["estimated"] == ["k1", "k2", "k3"] and cam["fx"] == 707.0912
+    assert cam["params"]["f"]["origin"] == "given" and cam["params"]["k1"]["origin"] == "estimated"
+
+
+def test_what_is_calibrated_follows_the_mode_and_what_the_source_states():
+    assert unknowns("auto", set()) == ("f", "k1", "k2", "k3")
+    assert unknowns("auto", {"focal"}) == ("k1", "k2", "k3")
+    assert unknowns("auto", {"focal", "distortion"}) == ()
+    assert unknowns("always", {"focal", "distortion"}) == ("f", "k1", "k2", "k3")
+    assert unknowns("never", set()) == ()
 
 
 def test_pose_rows_carry_the_time_of_their_frame(kitti_video, kitti07, tmp_path):

@@ -10,7 +10,9 @@ import pytest
 from citywalker.cli import main
 from citywalker.dataset.format import Dataset
 from citywalker.trajectory import read_tum
-from citywalker.video.source import probe
+from citywalker.sim import CameraConfig
+from citywalker.sim.camera import CAMERA_CLASSES, intrinsics_of
+from citywalker.video.source import probe, read_intrinsics_json
 
 
 @pytest.mark.slow
@@ -32,6 +34,28 @@ def test_record_walks_writes_a_video_the_labeller_reads(tmp_path):
     assert 1.5 < heights.mean() < 1.95 and heights.std() > 0.003  # eye height with head bob
     assert gt.path_length() > 2.0
     assert main([*args, "--width", "320", "--height", "180", "--seed", "3"]) == 0  # resumes: nothing to redo
+
+
+@pytest.mark.slow
+def test_hidden_cameras_leave_only_the_truth_in_gt(tmp_path):
+    """Cameras drawn per video from the classes cycled over them; with --hide-intrinsics the labeller finds no
+    sidecar, and gt/ holds the camera the frames were drawn with (the one its class drew, through
+    `intrinsics_of`)."""
+    out = tmp_path / "walks"
+    args = ["sim", "record-walks", "--out", str(out), "--hours", str(2 / 3600), "--clip-minutes", str(1 / 60)]
+    args += ["--width", "160", "--height", "96", "--cameras", "fisheye", "normal", "--hide-intrinsics"]
+    assert main([*args, "--motion-blur", "0.5"]) == 0
+    for stem, kind in (("walk_0_0000", "fisheye"), ("walk_0_0001", "normal")):
+        assert not (out / "videos" / f"{stem}.intrinsics.json").exists()
+        assert probe(out / "videos" / f"{stem}.mp4").intrinsics is None
+        cam = json.loads((out / "meta" / f"{stem}.json").read_text())["camera"]
+        assert cam["class"] == kind
+        fov, k1s, _ = CAMERA_CLASSES[kind]
+        drawn = intrinsics_of(CameraConfig(160, 96, cam["hfov_deg"], k1=cam["k1"], k2=cam["k2"]))
+        truth, _ = read_intrinsics_json(out / "gt" / f"{stem}.intrinsics.json")
+        assert truth == drawn and fov[0] <= cam["hfov_deg"] <= fov[1] and k1s[0] <= truth.k1 <= k1s[1]
+    assert main(args) == 0  # resumes without the sidecars: nothing to redo
+    assert main([*args[:-4], "--cameras", "tele"]) == 2  # an unknown class is a user error
 
 
 @pytest.mark.slow
