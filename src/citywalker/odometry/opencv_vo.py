@@ -16,12 +16,17 @@ points rather than through PnP alone. Every pose row hangs from the keyframe bef
 Frames seen before initialisation are located by PnP once the map exists. Tracking loss (few inliers, a cut, a
 black frame, no parallax for too long) ends the segment with that reason, and the next frame starts a new one.
 
-Radial distortion: geometry runs on pixels undistorted with k1 (OpenCV's model, normalised coordinates). A k1
-that is off bends rotation-induced image motion in a way no pose can explain, and a monocular tracker absorbs it
-as scale drift in turns. KITTI's rectified frames keep such a residual (k1 ≈ +0.02): with k1 = 0 the dev
-sequence's scale drifts ~15 % through its 90° turn. So at keyframe `calib_keyframes` of each segment k1 is
-estimated from the images alone: the bundle-adjustment cost over all keyframes so far at five values of k1, a
-parabola through the best three (`calibrate_k1`).
+Self-calibration: geometry runs on pixels undistorted with the camera's radial terms (OpenCV's model, normalised
+coordinates). A focal length or distortion that is off bends the image motion of a rotation in a way no pose can
+explain, and a monocular tracker absorbs it as scale drift in turns (KITTI's rectified frames keep k1 ≈ +0.02;
+with k1 = 0 the dev sequence's scale drifts ~15 % through its 90° turn). So the intrinsics the clip does not state
+(`ClipSpan.calibrate`) are estimated by a bundle adjustment of the latest `calib_window` keyframes with shared
+intrinsics and a prior around the start camera, whenever the motion makes them observable: first at
+`calib_min_keyframes`, again when the window doubled or its keyframes' viewing directions span
+`calib_rotation_gain` times the last run's, and at the end of a segment. Each run adds one radial term more than
+the images supported so far and keeps only what they determined (`_Calibration`); a clip's first run starts from
+an epipolar scan of raw tracks for k1 (`radial_scan`), and a segment's first frames are tracked again when the
+camera moved beyond its uncertainty while they were tracked. The estimate carries from segment to segment.
 """
 
 from __future__ import annotations
@@ -259,10 +264,6 @@ class _Tracker:
         elif self.state == "track":
             if len(self.seg_t) >= self.cfg.min_segment_poses:
                 wc = np.array([_inv34(p) for p in self._final_poses()])
-                import os
-
-                if os.environ.get("CWKF"):
-                    np.save(os.environ["CWKF"], np.array([self.seg_t[r] for r in self.kf_row]))
                 self.segments.append(TrackedSegment(np.array(self.seg_t), wc, reason))
                 self.reasons[reason] = self.reasons.get(reason, 0) + 1
             else:
@@ -356,10 +357,6 @@ class _Tracker:
     def _replay(self, rp: _Replay, keep: bool) -> None:
         """Track `rp`'s frames again from the segment's start with the camera in use (the statistics as before
         them); with `keep` the frames stay for one more replay, once the camera is better known."""
-        import os
-
-        if os.environ.get("CWDBG"):
-            print("REPLAY", len(rp.frames), keep, self.cam)
         for k, v in rp.counters.items():
             setattr(self, k, v)
         self.replay = None
@@ -694,8 +691,6 @@ class _Tracker:
 
         Why: see the module docstring (intrinsics that are off bend the image motion of turns).
         """
-        import os
-
         cfg, c = self.cfg, self.calib
         first = max(0, n - cfg.calib_window)
         c.start_run(n, self._view_span(first))
@@ -705,8 +700,6 @@ class _Tracker:
             guess = scan_k1(
                 [img for _, img in self.replay.frames], self.cam, self.lk, cfg.init_parallax_px * 3 * self.px
             )
-            if os.environ.get("CWDBG"):
-                print("SCAN", len(self.replay.frames), guess)
             if guess is not None and guess[1] < cfg.scan_gain:
                 self._set_camera(replace(self.cam, k1=guess[0]))  # the map was built without it: track again
                 self.replay.now = True
@@ -716,29 +709,9 @@ class _Tracker:
             if a is None:
                 break
             drop = c.weak(a.result, free, cfg)
-            if os.environ.get("CWDBG"):
-                print(
-                    "CAL",
-                    n,
-                    first,
-                    round(c.span, 1),
-                    free,
-                    {p: round(getattr(a.result.camera, "fx" if p == "f" else p), 4) for p in free},
-                    {p: round(v, 5) for p, v in a.result.std.items()},
-                    round(a.result.noise_px, 3),
-                    drop,
-                )
             if not drop:
                 if c.improves(a.result, free):
-                    if os.environ.get("CWDBG"):
-                        print("ADOPT", a.result.camera)
                     c.adopt(a.result, free)
-                    if os.environ.get("CWNOPOSE"):
-                        self._set_camera(a.result.camera)
-                        points = self._adjust(first, cfg.ba_iterations, n_fixed=n - first)
-                        if points is not None:
-                            self._apply(points)
-                        return
                     self._apply(a)
                     points = self._adjust(first, cfg.ba_iterations, n_fixed=n - first)
                     if points is not None:
