@@ -8,10 +8,12 @@ On a machine shared with other jobs wall time overstates the cost; the CPU-time 
 second of the clip's worker) is reported beside it.
 
     python bench/label_throughput.py [--seconds 60] [--kitti PATH] [--vo-param KEY=VALUE ...]
-                                     [--reference-vo-param KEY=VALUE ...]
+                                     [--reference-vo-param KEY=VALUE ...] [--reference-calibrate never]
 
 `--reference-vo-param` labels the same video a second time with other opencv parameters (e.g. an earlier
-default) and reports the CPU-time ratio, so a change is judged against a baseline measured in the same run.
+default), `--reference-calibrate never` without self-calibration, and reports the CPU-time ratio, so a change is
+judged against a baseline measured in the same run. The bench video's sidecar states the focal length, not the
+lens, so the label run estimates the radial distortion (`--calibrate auto`).
 
 The last line of standard output is the JSON.
 """
@@ -93,9 +95,9 @@ def decode_only(path: Path, rate_hz: float) -> dict:
     }
 
 
-def label(path: Path, out: Path, rate_hz: float, vo_params: list[str]) -> dict:
+def label(path: Path, out: Path, rate_hz: float, vo_params: list[str], calibrate: str = "auto") -> dict:
     cmd = [sys.executable, "-m", "citywalker", "label", str(path), "--out", str(out), "--workers", "1"]
-    cmd += ["--pose-rate", str(rate_hz), "--no-progress"]
+    cmd += ["--pose-rate", str(rate_hz), "--no-progress", "--calibrate", calibrate]
     for kv in vo_params:
         cmd += ["--vo-param", kv]
     env = dict(os.environ, PYTHONPATH=str(REPO / "src") + os.pathsep + os.environ.get("PYTHONPATH", ""))
@@ -132,6 +134,11 @@ def main() -> None:
     ap.add_argument(
         "--reference-vo-param", action="append", default=None, metavar="KEY=VALUE", help="parameters of a reference run"
     )
+    ap.add_argument(
+        "--reference-calibrate",
+        choices=("auto", "always", "never"),
+        help="label the same video a second time with this --calibrate (e.g. never: the cost of self-calibration)",
+    )
     args = ap.parse_args()
     if not (args.kitti / "image_0").is_dir():
         raise SystemExit(f"{args.kitti}: KITTI-07 dev frames not found (pass --kitti)")
@@ -144,7 +151,10 @@ def main() -> None:
         encode_s = time.perf_counter() - t0
         base = decode_only(video, args.rate)
         lab = label(video, tmp / "ds", args.rate, args.vo_param)
-        ref = label(video, tmp / "ref", args.rate, args.reference_vo_param) if args.reference_vo_param else None
+        ref = None
+        if args.reference_vo_param or args.reference_calibrate:
+            ref_calibrate = args.reference_calibrate or "auto"
+            ref = label(video, tmp / "ref", args.rate, args.reference_vo_param or [], ref_calibrate)
         peak_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
         size_mb = video.stat().st_size / 2**20
     vo_s = lab["clip_wall_s"]
@@ -153,6 +163,7 @@ def main() -> None:
     result = {
         "bench": "label_throughput",
         "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, no GPU",
+        "load_1min_at_end": round(os.getloadavg()[0], 2),
         "video": {"size": [W, H], "fps": FPS, "seconds": args.seconds, "codec": "h264", "mb": round(size_mb, 1)},
         "pose_rate_hz": args.rate,
         "vo_params": args.vo_param,
@@ -173,6 +184,7 @@ def main() -> None:
     if ref is not None:
         result["reference"] = {
             "vo_params": args.reference_vo_param,
+            "calibrate": args.reference_calibrate or "auto",
             "label": ref,
             "realtime_factor_per_core": round(ref["video_s"] / ref["clip_wall_s"], 1),
             "realtime_factor_per_cpu_second": round(ref["video_s"] / ref["clip_cpu_s"], 1),
