@@ -100,8 +100,16 @@ def score(ds: Dataset, gt: Trajectory | None, truth: Intrinsics | None, wall_s: 
             if np.isfinite(truth.k1):  # KITTI's residual distortion is not known
                 out["k1_error"] = round(abs(cam["k1"] - truth.k1), 4)
     if gt is not None and ok:
-        errs = [evaluate(seg, gt) for r in ok for seg in ds.segment_trajectories(r.id) if len(seg) >= 3]
+        errs, unscored = [], 0
+        for seg in (seg for r in ok for seg in ds.segment_trajectories(r.id)):
+            try:
+                errs.append(evaluate(seg, gt))
+            except ValueError:  # a segment standing still (at a light): no alignment, no path to measure on
+                unscored += len(seg)
+        out["poses_unscored"] = unscored
         n = sum(e.pairs for e in errs)
+        if not n:
+            return out | {"wall_s": round(wall_s, 1)}
         out["ate_percent"] = round(sum(e.ate_percent * e.pairs for e in errs) / n, 4)
         out["ate_m"] = round(sum(e.ate_rmse * e.pairs for e in errs) / n, 4)
         out["rpe_rot_deg"] = round(sum(e.rpe_rot_mean_deg * e.pairs for e in errs) / n, 4)
@@ -167,8 +175,9 @@ def sim_case(stem: str, sim: Path, tmp: Path, cfg: LabelConfig) -> dict[str, Any
     ds, dt = label(video, tmp / f"{stem}-default", cfg)
     res["default"] = score(ds, gt, truth, dt)
     known = tmp / f"{stem}-k"
-    known.mkdir()
-    (known / video.name).symlink_to(video)
+    known.mkdir(exist_ok=True)
+    if not (known / video.name).exists():
+        (known / video.name).symlink_to(video)
     (known / f"{stem}.intrinsics.json").write_text((sim / "gt" / f"{stem}.intrinsics.json").read_text())
     ds, dt = label(known / video.name, tmp / f"{stem}-known", cfg)
     res["known_camera"] = score(ds, gt, truth, dt)
