@@ -25,6 +25,7 @@ COMMANDS = [
     "features",
     "train",  # train, finetune
     "import_checkpoint",
+    "export",
     "scenarios",
     "eval",
     "serve_gps",

@@ -7,7 +7,8 @@ Each point (x, y) (agent frame, x right / y forward, step units) becomes
 
 θ is measured from the +x (right) axis, counter-clockwise, in radians — unlike the rest of the project, whose
 angles are measured from +y. This is what the reference model was trained with; it is kept so its checkpoints
-load unchanged.
+load unchanged. Signed zeros are made positive first, so a point at the origin (the current position, always)
+has θ = 0 whichever sign its zeros carry — the same in torch and in an exported ONNX graph.
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ class PolarFourierEncoder(nn.Module):
         """(B, N, 2) → (B, N, out_dim), one feature vector per point."""
         if coords.ndim != 3 or coords.shape[-1] != 2:
             raise ValueError(f"coords must be (B, N, 2), got {tuple(coords.shape)}")
-        x, y = coords[..., 0:1], coords[..., 1:2]
+        x, y = coords[..., 0:1] + 0.0, coords[..., 1:2] + 0.0  # −0 → +0: the origin's angle is 0, not ±π
         r = torch.sqrt(x * x + y * y)
         theta = torch.atan2(y, x)
         f = self.freq_bands.to(coords.dtype)

@@ -9,7 +9,8 @@
 t−C+1 … t (the last is (0, 0)) and the target, agent frame (x right, y forward), step units; waypoints t+1 … t+H
 in the same frame and units. `predict_features` takes already-encoded frames (B, C, D) instead — what a runtime
 with a rolling cache of encoded frames calls, encoding only the newest frame. `policy.spec` says what the units
-mean (label rate, target range, step statistics).
+mean (label rate, target range, step statistics). `load_policy(FOLDER)` reads an ONNX export
+(`citywalker export`) instead and returns an `OnnxPolicy` with the same API (`citywalker.models.onnx_policy`).
 """
 
 from __future__ import annotations
@@ -24,7 +25,29 @@ from citywalker.models.citywalker import CityWalkerModel
 from citywalker.models.encoders.base import FrameEncoder
 
 
-class Policy(nn.Module):
+class Predicts:
+    """`encode` and `predict` from a policy's `encoder`, `device`, `config.spec` and `predict_features`: shared by
+    the torch `Policy` and the ONNX Runtime `OnnxPolicy`."""
+
+    @torch.no_grad()
+    def encode(self, frames: torch.Tensor) -> torch.Tensor:
+        """(B, T, 3, H, W) RGB in [0, 1] → (B, T, D) features, one encoder pass over all B·T frames."""
+        if frames.ndim != 5 or frames.shape[2] != 3:
+            raise ValueError(f"frames must be (B, T, 3, H, W), got {tuple(frames.shape)}")
+        b, t = frames.shape[:2]
+        feats = self.encoder(frames.reshape(b * t, *frames.shape[2:]).to(self.device))
+        return feats.reshape(b, t, -1)
+
+    @torch.no_grad()
+    def predict(self, frames: torch.Tensor, coords: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(B, 5, 3, H, W) RGB in [0, 1], (B, 6, 2) coords → waypoints (B, 5, 2), arrival logits (B, 1)."""
+        c = self.config.spec.context
+        if frames.ndim != 5 or frames.shape[1] != c:
+            raise ValueError(f"frames must be (B, {c}, 3, H, W), got {tuple(frames.shape)}")
+        return self.predict_features(self.encode(frames), coords)
+
+
+class Policy(Predicts, nn.Module):
     """Encoder + network, in eval mode, no gradients.
 
     Attributes:
@@ -64,28 +87,11 @@ class Policy(nn.Module):
         return super().train(False)
 
     @torch.no_grad()
-    def encode(self, frames: torch.Tensor) -> torch.Tensor:
-        """(B, T, 3, H, W) RGB in [0, 1] → (B, T, D) features, one encoder pass over all B·T frames."""
-        if frames.ndim != 5 or frames.shape[2] != 3:
-            raise ValueError(f"frames must be (B, T, 3, H, W), got {tuple(frames.shape)}")
-        b, t = frames.shape[:2]
-        feats = self.encoder(frames.reshape(b * t, *frames.shape[2:]).to(self.device))
-        return feats.reshape(b, t, -1)
-
-    @torch.no_grad()
     def predict_features(self, obs_features: torch.Tensor, coords: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(B, 5, D) encoded frames t−4 … t, (B, 6, 2) coords → waypoints (B, 5, 2), arrival logits (B, 1)."""
         dev = self.device
         out = self.model(obs_features.to(dev, torch.float32), coords.to(dev, torch.float32))
         return out.waypoints, out.arrival_logits
-
-    @torch.no_grad()
-    def predict(self, frames: torch.Tensor, coords: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(B, 5, 3, H, W) RGB in [0, 1], (B, 6, 2) coords → waypoints (B, 5, 2), arrival logits (B, 1)."""
-        c = self.config.spec.context
-        if frames.ndim != 5 or frames.shape[1] != c:
-            raise ValueError(f"frames must be (B, {c}, 3, H, W), got {tuple(frames.shape)}")
-        return self.predict_features(self.encode(frames), coords)
 
 
 def _build_encoder(enc_cfg, state: dict[str, torch.Tensor] | None, path) -> FrameEncoder:
@@ -113,11 +119,18 @@ def _build_encoder(enc_cfg, state: dict[str, torch.Tensor] | None, path) -> Fram
 
 
 def load_policy(path: str | Path, device: str | torch.device = "cpu") -> Policy:
-    """Load a policy checkpoint (from `citywalker train`, `save_policy` or `citywalker import-checkpoint`).
+    """Load a policy checkpoint (from `citywalker train`, `save_policy` or `citywalker import-checkpoint`), or an
+    ONNX export folder (`citywalker export`; run by ONNX Runtime on the CPU, `device` must be `cpu`).
 
     The encoder is rebuilt from the stored name and options (and stored weights, when the checkpoint carries
     them) and must have the key the model was trained with; otherwise a `CheckpointError` says what differs.
     """
+    if Path(path).is_dir():
+        from citywalker.models.onnx_policy import load_onnx_policy
+
+        if torch.device(device).type != "cpu":
+            raise CheckpointError(f"{path}: an ONNX export runs on the CPU here, not on {device}")
+        return load_onnx_policy(path)
     ckpt = read_checkpoint(path)
     model = build_model(ckpt, source=str(path))
     enc_cfg = ckpt.config.encoder

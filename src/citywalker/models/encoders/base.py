@@ -15,18 +15,29 @@ from typing import Any
 import torch
 from torch import nn
 
+from citywalker.models.encoders import preprocess as pp
 from citywalker.registry import Registry
 
 
 class FrameEncoder(nn.Module):
-    """Base class: subclasses set `name`, `dim`, implement `preprocess` and `encode`, and describe their weights."""
+    """Base class: subclasses set `name`, `dim`, state their `preprocessing` (or override `preprocess`), implement
+    `encode`, and describe their weights."""
 
     name: str = "base"
     dim: int = 0
 
+    def preprocessing(self) -> pp.Preprocessing:
+        """The crop, resize and normalisation in front of the network (what an exported model stores)."""
+        raise NotImplementedError(f"{self.name}: states no Preprocessing")
+
     def preprocess(self, frames: torch.Tensor) -> torch.Tensor:
         """(B, 3, H, W) RGB in [0, 1] → the network's input tensor."""
-        raise NotImplementedError
+        return pp.apply(frames, self.preprocessing())
+
+    def export_module(self, input_size: tuple[int, int]) -> nn.Module:
+        """A module mapping the network input (B, 3, h, w) at `input_size` to (B, dim) features, traceable for
+        ONNX export (an encoder whose graph depends on the input size fixes it here)."""
+        return _Encode(self)
 
     def encode(self, x: torch.Tensor) -> torch.Tensor:
         """Preprocessed input → (B, dim) features."""
@@ -47,6 +58,17 @@ class FrameEncoder(nn.Module):
         if frames.ndim != 4 or frames.shape[1] != 3:
             raise ValueError(f"{self.name}: expected frames (B, 3, H, W), got {tuple(frames.shape)}")
         return self.encode(self.preprocess(frames.float())).float()
+
+
+class _Encode(nn.Module):
+    """`encoder.encode` as a module of its own (the preprocessing stays outside the exported graph)."""
+
+    def __init__(self, encoder: FrameEncoder):
+        super().__init__()
+        self.encoder = encoder
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.encoder.encode(x).float()
 
 
 ENCODERS: Registry[FrameEncoder] = Registry(

@@ -105,6 +105,27 @@ def _fingerprint(folder: Path) -> str:
     return h.hexdigest()[:16]
 
 
+class _FixedPositions(torch.nn.Module):
+    """`encoder.encode` with the position embeddings `fixed` (1, 1 + patches, dim) for one input size."""
+
+    def __init__(self, encoder: DinoV2Encoder, fixed: torch.Tensor):
+        super().__init__()
+        self.encoder = encoder
+        self.register_buffer("fixed", fixed)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        emb = self.encoder.model.embeddings
+        own = emb.__dict__.get("interpolate_pos_encoding")  # the "hub" resampling, when set
+        emb.interpolate_pos_encoding = lambda embeddings, height, width: self.fixed
+        try:
+            return self.encoder.encode(x).float()
+        finally:
+            if own is None:
+                del emb.interpolate_pos_encoding
+            else:
+                emb.interpolate_pos_encoding = own
+
+
 @dataclass
 class DinoV2Config:
     """Attributes:
@@ -185,9 +206,16 @@ class DinoV2Encoder(FrameEncoder):
         self._weights_pending = False
         return result
 
-    def preprocess(self, frames: torch.Tensor) -> torch.Tensor:
-        x = pp.resize(pp.center_crop(frames, self.crop), self.resize)
-        return pp.normalize(x, pp.IMAGENET_MEAN, pp.IMAGENET_STD)
+    def preprocessing(self) -> pp.Preprocessing:
+        return pp.Preprocessing(self.crop, self.resize, True, pp.IMAGENET_MEAN, pp.IMAGENET_STD)
+
+    def export_module(self, input_size: tuple[int, int]) -> torch.nn.Module:
+        """The network with its position embeddings resampled once for `input_size` and kept as a constant: the
+        resampling's scale factors are computed from the input's shape, which a traced graph cannot carry."""
+        n = (input_size[0] // self.patch) * (input_size[1] // self.patch)
+        with torch.no_grad():
+            fixed = self.model.embeddings.interpolate_pos_encoding(torch.zeros(1, n + 1, self.dim), *input_size)
+        return _FixedPositions(self, fixed.clone())
 
     def encode(self, x: torch.Tensor) -> torch.Tensor:
         if self._weights_pending:

@@ -107,8 +107,8 @@ class EfficientNetLite0(FrameEncoder):
     def _channels(self, tap: int) -> int:
         return 1280 if tap == HEAD else self.net._blocks[tap]._block_args.output_filters
 
-    def preprocess(self, frames: torch.Tensor) -> torch.Tensor:
-        return pp.normalize(pp.resize(pp.center_crop(frames, self.crop), self.resize), LITE_MEAN, LITE_STD)
+    def preprocessing(self) -> pp.Preprocessing:
+        return pp.Preprocessing(self.crop, self.resize, True, LITE_MEAN, LITE_STD)
 
     def encode(self, x: torch.Tensor) -> torch.Tensor:
         """The stem and the blocks up to the last tap (`extract_features` when that is the head), each tap's

@@ -1,15 +1,50 @@
 """Image preprocessing shared by the encoders: centre crop, resize, normalisation — one implementation.
 
-All functions take and return (B, 3, H, W) float tensors; crops and sizes are (height, width) in pixels.
+All functions take and return (B, 3, H, W) float tensors; crops and sizes are (height, width) in pixels. An
+encoder states its preprocessing as one `Preprocessing` (`FrameEncoder.preprocessing()`), which `apply` carries
+out; an exported model stores it beside its graphs and runs the same `apply`.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
+
+
+@dataclass(frozen=True)
+class Preprocessing:
+    """What an encoder does to a frame before its network: centre crop → resize → (x − mean) / std.
+
+    Attributes:
+        crop: centre crop (height, width) in source pixels (None = none).
+        resize: (height, width) after the crop (None = keep).
+        antialias: antialias the resize when it shrinks.
+        mean: per-channel mean subtracted (RGB in [0, 1]).
+        std: per-channel divisor.
+    """
+
+    crop: tuple[int, int] | None
+    resize: tuple[int, int] | None
+    antialias: bool
+    mean: tuple[float, float, float]
+    std: tuple[float, float, float]
+
+    def input_size(self, frame_hw: tuple[int, int]) -> tuple[int, int]:
+        """(height, width) of the network input made from a frame of `frame_hw`."""
+        if self.resize is not None:
+            return tuple(self.resize)
+        h, w = frame_hw
+        return (min(self.crop[0], h), min(self.crop[1], w)) if self.crop else (h, w)
+
+
+def apply(frames: torch.Tensor, prep: Preprocessing) -> torch.Tensor:
+    """(B, 3, H, W) RGB in [0, 1] → the network's input, as `prep` says."""
+    return normalize(resize(center_crop(frames, prep.crop), prep.resize, prep.antialias), prep.mean, prep.std)
 
 
 def center_crop(frames: torch.Tensor, crop: tuple[int, int] | None) -> torch.Tensor:
@@ -22,11 +57,12 @@ def center_crop(frames: torch.Tensor, crop: tuple[int, int] | None) -> torch.Ten
     return frames[..., top : top + ch, left : left + cw]
 
 
-def resize(frames: torch.Tensor, size: tuple[int, int] | None) -> torch.Tensor:
-    """Bilinear resize to (h, w), antialiased when shrinking; None or the same size returns the input."""
+def resize(frames: torch.Tensor, size: tuple[int, int] | None, antialias: bool = True) -> torch.Tensor:
+    """Bilinear resize to (h, w), antialiased when shrinking (unless `antialias` is False); None or the same size
+    returns the input."""
     if size is None or tuple(frames.shape[-2:]) == tuple(size):
         return frames
-    shrink = size[0] < frames.shape[-2] or size[1] < frames.shape[-1]
+    shrink = antialias and (size[0] < frames.shape[-2] or size[1] < frames.shape[-1])
     return F.interpolate(frames, size=tuple(size), mode="bilinear", align_corners=False, antialias=shrink)
 
 

@@ -9,6 +9,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from citywalker.models.encoders import preprocess as pp
 from citywalker.models.encoders.base import FrameEncoder, register_encoder
 
 
@@ -45,8 +46,8 @@ class TinyEncoder(FrameEncoder):
             for p in self.parameters():
                 p.copy_(torch.randn(p.shape, generator=g) * 0.2)
 
-    def preprocess(self, frames: torch.Tensor) -> torch.Tensor:
-        return F.interpolate(frames, size=(self.size, self.size), mode="bilinear", align_corners=False) - 0.5
+    def preprocessing(self) -> pp.Preprocessing:
+        return pp.Preprocessing(None, (self.size, self.size), False, (0.5, 0.5, 0.5), (1.0, 1.0, 1.0))
 
     def encode(self, x: torch.Tensor) -> torch.Tensor:
         return self.conv2(F.relu(self.conv1(x))).mean(dim=(2, 3))
