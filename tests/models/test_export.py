@@ -15,7 +15,8 @@ from citywalker.cli import main
 from citywalker.deploy.fusion import Pose
 from citywalker.deploy.navigator import Navigator
 from citywalker.models import CityWalkerModel, EncoderConfig, ModelConfig, save_policy
-from citywalker.models.export import MANIFEST, OPSET, ExportError, export_onnx
+from citywalker.models.export import OPSET, export_onnx
+from citywalker.models.onnx_format import MANIFEST, ExportError
 from citywalker.spec import PolicySpec
 
 TINY = ModelConfig(width=32, depth=1, heads=2, ff_dim=64)

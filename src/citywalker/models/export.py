@@ -21,7 +21,6 @@ Files are renamed into place and the manifest is written last, so a folder with 
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import tempfile
@@ -34,21 +33,14 @@ from torch import nn
 
 from citywalker.atomic import atomic_path, atomic_write_json
 from citywalker.config import to_dict
-from citywalker.errors import CitywalkerError, MissingDependencyError
+from citywalker.errors import MissingDependencyError
 from citywalker.models.checkpoint import PolicyConfig
+from citywalker.models.onnx_format import FILES, FORMAT, MANIFEST, VERSION, ExportError
 from citywalker.provenance import code_version, file_digest
 
-FORMAT = "citywalker-onnx"
-VERSION = 1
-MANIFEST = "citywalker-onnx.json"
 OPSET = 17
 DEFAULT_FRAME = (360, 640)
-FILES = {"encoder": "encoder.onnx", "policy": "policy.onnx"}
 PRECISIONS = ("fp32", "int8")
-
-
-class ExportError(CitywalkerError, ValueError):
-    """A policy that cannot be exported, or an output folder that cannot take the export."""
 
 
 class _Network(nn.Module):
@@ -199,20 +191,4 @@ def export_onnx(
     return manifest
 
 
-def read_manifest(folder: str | Path) -> dict[str, Any]:
-    """The manifest of an export folder, checked for format and version."""
-    path = Path(folder) / MANIFEST
-    if not path.is_file():
-        raise ExportError(f"{folder}: not an ONNX export (no {MANIFEST}; make one with `citywalker export`)")
-    try:
-        manifest = json.loads(path.read_text())
-    except json.JSONDecodeError as e:
-        raise ExportError(f"{path}: not valid JSON ({e})") from None
-    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
-        raise ExportError(f"{path}: not a {FORMAT} manifest")
-    if manifest.get("version") != VERSION:
-        raise ExportError(f"{path}: export version {manifest.get('version')!r}; this citywalker reads {VERSION}")
-    return manifest
-
-
-__all__ = ["DEFAULT_FRAME", "ExportError", "MANIFEST", "OPSET", "export_onnx", "quantize_int8", "read_manifest"]
+__all__ = ["DEFAULT_FRAME", "OPSET", "PRECISIONS", "export_onnx", "quantize_int8"]

@@ -18,8 +18,8 @@ from citywalker.config import from_dict
 from citywalker.errors import MissingDependencyError
 from citywalker.models.checkpoint import PolicyConfig
 from citywalker.models.encoders import preprocess as pp
-from citywalker.models.export import ExportError, read_manifest
-from citywalker.models.policy import Predicts
+from citywalker.models.onnx_format import ExportError, read_manifest
+from citywalker.models.policy_api import Predicts
 
 
 def _session(path: Path, threads: int):
