@@ -23,3 +23,9 @@ if [ ! -x /usr/bin/chromium ] && command -v apt-get >/dev/null 2>&1 && [ "$(id -
   (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null) \
     || echo "setup: could not install chromium; browser tests will be skipped" >&2
 fi
+# ROS 1 (Debian's ros-core and rospy, for the ROS node and its tests against a real roscore).
+if [ ! -x /usr/bin/roscore ] && command -v apt-get >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then
+  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq ros-core python3-rospy \
+    python3-sensor-msgs python3-geometry-msgs python3-nav-msgs python3-std-msgs >/dev/null) \
+    || echo "setup: could not install ROS 1 (ros-core, python3-rospy); the ROS node tests will fail in CI" >&2
+fi

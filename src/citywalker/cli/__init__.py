@@ -30,6 +30,7 @@ COMMANDS = [
     "eval",
     "serve_gps",
     "closed_loop",
+    "ros_node",
     "demo",
     "bench",
 ]

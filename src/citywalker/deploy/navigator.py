@@ -89,13 +89,19 @@ def check_frame(frame: np.ndarray) -> None:
             raise NavigatorInputError("float frame must be finite and in [0, 1]")
 
 
+MAX_POSE_LEAD_S = 0.25
+"""seconds a pose may be newer than its frame: a live robot's odometry runs ahead of its camera by the camera's
+latency; more than this means two clocks"""
+
+
 def check_pose_goal(t: float, pose: Pose, goal: np.ndarray, max_age: float) -> np.ndarray:
-    """Validate the frame time, the pose (finite, not older than `max_age` s, not after `t`) and the goal (2,)."""
+    """Validate the frame time, the pose (finite, not older than `max_age` s, at most `MAX_POSE_LEAD_S` after `t`)
+    and the goal (2,)."""
     if not math.isfinite(t):
         raise NavigatorInputError(f"frame time must be finite, got {t}")
     if not all(math.isfinite(v) for v in (pose.t, pose.east, pose.north, pose.heading)):
         raise NavigatorInputError(f"pose must be finite, got {pose}")
-    if pose.t > t + 1e-6:
+    if pose.t > t + MAX_POSE_LEAD_S:
         raise StaleInputError(f"pose at t={pose.t:.3f} s is newer than the frame at t={t:.3f} s (clocks differ?)")
     if t - pose.t > max_age:
         raise StaleInputError(f"pose is {t - pose.t:.2f} s older than the frame (limit {max_age:g} s)")

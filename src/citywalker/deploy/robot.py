@@ -148,7 +148,7 @@ class SimRobot:
         """The simulator holds each command for one period only; stopping needs no action."""
 
 
-ROBOTS: Registry[Robot] = Registry("robot", "citywalker.robots", ["citywalker.deploy.robot"])
+ROBOTS: Registry[Robot] = Registry("robot", "citywalker.robots", ["citywalker.deploy.robot", "citywalker.deploy.ros1"])
 ROBOTS.register("sim", config=SimRobotConfig)(SimRobot.create)
 
 

@@ -3,7 +3,9 @@ control → command. The same loop drives a real robot and the simulator.
 
 The planner may run slower than the controller (`plan_hz`): between plans the latest waypoints are carried over
 into the robot's current agent frame, and the controller's frame timeout applies to the age of the frame the plan
-was made from. Bad or stale input never crashes the loop: the robot is stopped and the step says why.
+was made from. A plan is made only from a frame newer than the last plan's, so a camera slower than the control
+loop carries plans over instead of re-planning on the same frame. Bad or stale input never crashes the loop: the
+robot is stopped and the step says why.
 """
 
 from __future__ import annotations
@@ -54,6 +56,8 @@ class Runtime:
         self._replan = True
 
     def _due(self, t: float) -> bool:
+        if self.plan is not None and t <= self.plan.t:
+            return False  # no frame since the last plan (a camera slower than the control loop): carry it over
         return self._replan or self.plan is None or t - self.plan.t >= self.plan_period - 1e-9
 
     def step(self) -> Step:
