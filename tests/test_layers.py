@@ -18,6 +18,7 @@ BOTTOM = {
     "registry",
     "lazy",
     "geometry",
+    "rosmsg",
     "camera",
     "trajectory",
     "spec",

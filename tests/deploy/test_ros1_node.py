@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from citywalker.deploy.ros1 import (
+from citywalker.rosmsg import (
     compass_from_enu_yaw,
     fix_accuracy,
     odometry_from_rep103,

@@ -26,6 +26,7 @@ COMMANDS = [
     "train",  # train, finetune
     "import_checkpoint",
     "export",
+    "import_bag",
     "scenarios",
     "eval",
     "serve_gps",
