@@ -32,6 +32,7 @@ COMMANDS = [
     "serve_gps",
     "closed_loop",
     "ros_node",
+    "view",
     "demo",
     "bench",
 ]
