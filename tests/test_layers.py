@@ -39,6 +39,7 @@ ALLOWED = {
     "deploy": {"models", "sim"},
     "cli": None,  # the top: anything
     "demo": None,
+    "experiments": None,  # the top: it runs the demo's stages
     "__main__": {"cli"},
 }
 SIM_WRITES_DATASETS = {"citywalker.sim.recorder"}

@@ -30,6 +30,7 @@ COMMANDS = [
     "serve_gps",
     "closed_loop",
     "demo",
+    "experiment",
     "bench",
 ]
 

@@ -28,7 +28,8 @@ def closed_loop_config(ctx: Context):
 
     c = ctx.plan.closed_loop
     robot = ClosedLoopConfig().robot
-    robot = replace(robot, cruise_speed_mps=c.cruise_speed_mps, sim=replace(robot.sim, seed=c.city_seed))
+    sim = replace(robot.sim, seed=c.city_seed, timeout_s=c.max_time_s)
+    robot = replace(robot, cruise_speed_mps=c.cruise_speed_mps, sim=sim)
     return build(
         ClosedLoopConfig,
         episodes=c.episodes * len(c.scenarios),
@@ -98,6 +99,7 @@ def closed_loop_commands(ctx: Context) -> list[list[str]]:
         scenarios=cfg.scenarios,
         gps_noise=cfg.gps_noise,
         city_seed=cfg.robot.sim.seed,
+        max_time=cfg.robot.sim.timeout_s or None,
         cruise_speed=cfg.robot.cruise_speed_mps,
         plan_hz=cfg.plan_hz,
         out=ctx.layout.closed_loop,

@@ -15,11 +15,11 @@ from citywalker.demo.parallel import map_items
 from citywalker.demo.runner import Context, argv
 
 
-def _encode_chunk(item: tuple[str, str, list[str]]) -> dict[str, Any]:
+def _encode_chunk(item: tuple[str, str, list[str] | None, str]) -> dict[str, Any]:
     from citywalker.features import cache_features
 
-    root, encoder, clips = item
-    s = cache_features(root, encoder, clips=clips, progress=False)
+    root, encoder, clips, engine = item
+    s = cache_features(root, encoder, clips=clips, engine=engine, progress=False)
     return {"key": s.key, "frames": s.frames, "encode_seconds": s.encode_seconds, "failed": s.failed}
 
 
@@ -42,12 +42,15 @@ def cache_all(ctx: Context) -> dict[str, Any]:
     from citywalker.dataset.format import Dataset
 
     enc = ctx.plan.train.encoder
-    items = []
-    for root in roots(ctx):
-        ds = Dataset(root)
-        sizes = {r.id: len(ds.poses(r.id)) for r in ds.records(status="ok")}
-        items += [(str(root), enc, c) for c in chunks(sizes, ctx.plan.workers)]
-    results = map_items(_encode_chunk, items, ctx.plan.workers, "features", "chunk", ctx.progress)
+    if ctx.plan.engine == "ray":  # one Ray task per clip, wherever the cluster runs them
+        results = [_encode_chunk((str(root), enc, None, "ray")) for root in roots(ctx)]
+    else:
+        items = []
+        for root in roots(ctx):
+            ds = Dataset(root)
+            sizes = {r.id: len(ds.poses(r.id)) for r in ds.records(status="ok")}
+            items += [(str(root), enc, c, "local") for c in chunks(sizes, ctx.plan.workers)]
+        results = map_items(_encode_chunk, items, ctx.plan.workers, "features", "chunk", ctx.progress)
     failed = {cid: err for r in results for cid, err in r["failed"].items()}
     if failed:
         raise RuntimeError(f"features: {len(failed)} clips failed: {failed}")

@@ -31,6 +31,7 @@ def label_config(ctx: Context):
         pose_rate_hz=p.pose_rate_hz,
         label_rate_hz=p.label_rate_hz,
         workers=ctx.plan.workers,
+        engine=ctx.plan.engine,
     )
 
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from citywalker.config import ConfigError, from_dict, save_config, to_dict
 from citywalker.provenance import diff_settings
@@ -175,6 +175,7 @@ class ClosedLoopPlan:
         city_seed: the closed-loop city (never seen in training).
         cruise_speed_mps: the robot's cruise speed; ÷ the policy's label rate = its step length.
         plan_hz: how often the policy re-plans (each plan encodes one frame).
+        max_time_s: seconds per episode (0 = the simulator's rule: 30 s + route length / 0.4 m/s).
     """
 
     scenarios: tuple[str, ...] = ("forward", "left", "right", "crossing", "detour", "crowd")
@@ -183,6 +184,7 @@ class ClosedLoopPlan:
     city_seed: int = 777
     cruise_speed_mps: float = 1.0
     plan_hz: float = 2.0
+    max_time_s: float = 0.0
 
 
 @dataclass
@@ -197,6 +199,8 @@ class DemoPlan:
     closed_loop: ClosedLoopPlan = field(default_factory=ClosedLoopPlan)
     workers: int = 2
     """processes for the parallel stages (recording, labeling, encoding, closed loop)"""
+    engine: Literal["local", "ray"] = "local"
+    """how labeling and encoding run: `workers` local processes, or Ray tasks (a cluster when RAY_ADDRESS is set)"""
     threads: int = 1
     """torch threads of the demo's own process (training, evaluation; 0 = torch's default). The CPU scales use
     one: this model's small operations ran 8× slower with two threads on a busy 2-core machine."""
