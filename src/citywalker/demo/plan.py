@@ -77,16 +77,14 @@ class ExpertPlan:
         seed / test_seed: seeds of the fine-tuning and of the test recording.
         train_scenarios: route kinds cycled over the fine-tuning runs: every other one a detour, crossings and
             crowds twice per cycle, so fine-tuning sees more of what the straight-to-target floor fails at (a
-            detour route holds one swerve of a few seconds; with 7 of them the policy got around 2 of 6
-            construction zones in closed loop, with 43 4 of 6, both with the runtime's 30 m look-ahead
-            target). The test runs cycle through the six kinds once each.
+            detour route holds only one swerve of a few seconds). The test runs cycle through the six kinds once
+            each.
         push_every_s / push_m: pushes off the path in the fine-tuning runs (mean seconds between them, largest
             sideways push; `ExpertJob`, DART-style noise injection): the expert never leaves its path, so without
             them the data has no example of getting back onto it. Never in the test runs.
-        clearance_m: the expert's gap to static obstacles (`ExpertJob`). With 0.2 m it passed construction zones
-            so closely that the policy, which learnt a little less than its swerve, hit every zone; with 0.5 m a
-            policy rotated only for near targets (`TrainPlan.finetune_heading_aug_max_steps` 10) turned back to
-            the route line before the zone's end and clipped it. 0.8 m (1.4 m off the line) leaves it that margin.
+        clearance_m: the expert's gap to static obstacles (`ExpertJob`): the policy learns a little less than the
+            expert's swerve, so the expert must leave it a margin round a construction zone.
+        The measurements behind these choices: docs/demo.md, "Measured".
     """
 
     train_clips: int = 60
