@@ -124,11 +124,11 @@ class Registry(Generic[T]):
                 continue
             try:
                 obj = ep.load()
+                if not inspect.ismodule(obj) and ep.name not in self._plugins:
+                    self.register(ep.name)(obj)
             except Exception as e:  # a broken plug-in must not break the others; asking for it says why
                 self._broken[ep.name] = f"entry point {ep.value!r} of group {self.group} failed to load: {e}"
                 continue
-            if not inspect.ismodule(obj) and ep.name not in self._plugins:
-                self.register(ep.name)(obj)
             if ep.name in self._plugins:
                 self._plugins[ep.name] = dataclasses.replace(self._plugins[ep.name], source=f"entry point {ep.value}")
 
