@@ -34,6 +34,7 @@ COMMANDS = [
     "ros_node",
     "view",
     "demo",
+    "experiment",
     "bench",
 ]
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from citywalker.config import ConfigError, from_dict, save_config, to_dict
 from citywalker.provenance import diff_settings
@@ -77,16 +77,14 @@ class ExpertPlan:
         seed / test_seed: seeds of the fine-tuning and of the test recording.
         train_scenarios: route kinds cycled over the fine-tuning runs: every other one a detour, crossings and
             crowds twice per cycle, so fine-tuning sees more of what the straight-to-target floor fails at (a
-            detour route holds one swerve of a few seconds; with 7 of them the policy got around 2 of 6
-            construction zones in closed loop, with 43 4 of 6, both with the runtime's 30 m look-ahead
-            target). The test runs cycle through the six kinds once each.
+            detour route holds only one swerve of a few seconds). The test runs cycle through the six kinds once
+            each.
         push_every_s / push_m: pushes off the path in the fine-tuning runs (mean seconds between them, largest
             sideways push; `ExpertJob`, DART-style noise injection): the expert never leaves its path, so without
             them the data has no example of getting back onto it. Never in the test runs.
-        clearance_m: the expert's gap to static obstacles (`ExpertJob`). With 0.2 m it passed construction zones
-            so closely that the policy, which learnt a little less than its swerve, hit every zone; with 0.5 m a
-            policy rotated only for near targets (`TrainPlan.finetune_heading_aug_max_steps` 10) turned back to
-            the route line before the zone's end and clipped it. 0.8 m (1.4 m off the line) leaves it that margin.
+        clearance_m: the expert's gap to static obstacles (`ExpertJob`): the policy learns a little less than the
+            expert's swerve, so the expert must leave it a margin round a construction zone.
+        The measurements behind these choices: docs/demo.md, "Measured".
     """
 
     train_clips: int = 60
@@ -175,6 +173,7 @@ class ClosedLoopPlan:
         city_seed: the closed-loop city (never seen in training).
         cruise_speed_mps: the robot's cruise speed; ÷ the policy's label rate = its step length.
         plan_hz: how often the policy re-plans (each plan encodes one frame).
+        max_time_s: seconds per episode (0 = the simulator's rule: 30 s + route length / 0.4 m/s).
     """
 
     scenarios: tuple[str, ...] = ("forward", "left", "right", "crossing", "detour", "crowd")
@@ -183,6 +182,7 @@ class ClosedLoopPlan:
     city_seed: int = 777
     cruise_speed_mps: float = 1.0
     plan_hz: float = 2.0
+    max_time_s: float = 0.0
 
 
 @dataclass
@@ -197,6 +197,8 @@ class DemoPlan:
     closed_loop: ClosedLoopPlan = field(default_factory=ClosedLoopPlan)
     workers: int = 2
     """processes for the parallel stages (recording, labeling, encoding, closed loop)"""
+    engine: Literal["local", "ray"] = "local"
+    """how labeling and encoding run: `workers` local processes, or Ray tasks (a cluster when RAY_ADDRESS is set)"""
     threads: int = 1
     """torch threads of the demo's own process (training, evaluation; 0 = torch's default). The CPU scales use
     one: this model's small operations ran 8× slower with two threads on a busy 2-core machine."""
