@@ -235,6 +235,22 @@ def from_agent_frame(points: np.ndarray, origin: np.ndarray, heading: float) -> 
     return np.stack([x, y], axis=-1) + np.asarray(origin, dtype=np.float64)
 
 
+def robot_to_agent(xy):
+    """Points (…, 2) in the ROS robot frame (x forward, y left; GNM / ViNT / NoMaD) → the agent frame (x right,
+    y forward): (x, y) ↦ (−y, x). Numpy arrays or torch tensors; the one place the two frames meet."""
+    out = xy[..., [1, 0]]
+    out[..., 0] = -out[..., 0]
+    return out
+
+
+def agent_to_robot(xy):
+    """Inverse of `robot_to_agent`: agent frame (x right, y forward) → robot frame (x forward, y left):
+    (x, y) ↦ (y, −x)."""
+    out = xy[..., [1, 0]]
+    out[..., 1] = -out[..., 1]
+    return out
+
+
 def agent_angle(v: np.ndarray) -> np.ndarray:
     """Angle (radians) of agent-frame vectors (…, 2) measured from +y (forward), positive towards +x (right)."""
     v = np.asarray(v, dtype=np.float64)

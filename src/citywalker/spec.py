@@ -73,6 +73,10 @@ class PolicySpec:
             imported checkpoint whose config does not say).
         image: the encoder's preprocessing and weights identity (its `describe()`), for exported models that run
             without our encoder classes.
+        goal: what the target is: `point` (the last entry of `coords`, step units; CityWalker) or `image` (a goal
+            image, the frame at the target's time: GNM, ViNT, NoMaD). For image goals `target_steps` is the range
+            of the goal's temporal distance (label steps) in training and `arrived_steps` the distances the policy
+            counts as at the goal.
     """
 
     label_rate_hz: float
@@ -83,12 +87,21 @@ class PolicySpec:
     coordinates: Literal["step"]
     step_stats: StepStats | None
     image: dict[str, Any] = field(default_factory=dict)
+    goal: Literal["point", "image"] = "point"
 
     def validate(self) -> None:
         if not self.label_rate_hz > 0:
             raise ValueError(f"label_rate_hz must be positive, got {self.label_rate_hz}")
         if self.context < 1 or self.horizon < 1:
             raise ValueError(f"context and horizon must be ≥ 1, got {self.context}, {self.horizon}")
+        if self.goal == "image":
+            if not 0 <= self.arrived_steps[0] <= self.arrived_steps[1] <= self.target_steps[1]:
+                raise ValueError(
+                    f"need 0 ≤ arrived_steps ≤ target_steps[1], got {self.arrived_steps}, {self.target_steps}"
+                )
+            if not 0 <= self.target_steps[0] <= self.target_steps[1]:
+                raise ValueError(f"need 0 ≤ target_steps[0] ≤ target_steps[1], got {self.target_steps}")
+            return
         if not 0 < self.arrived_steps[0] <= self.arrived_steps[1] < self.target_steps[0] <= self.target_steps[1]:
             raise ValueError(
                 f"need 0 < arrived_steps ≤ … < target_steps ≤ …, got {self.arrived_steps}, {self.target_steps}"

@@ -78,10 +78,15 @@ class PolicyConfig:
 
     Attributes:
         spec: what the inputs and outputs mean (label rate, context, horizon, targets, units): required.
-        model: the network's size.
-        encoder: how to rebuild the image encoder.
+        model: the CityWalker network's size.
+        encoder: how to rebuild the image encoder (CityWalker: the frozen encoder of its features).
         encoder_dim: D, the encoder's feature size (the model's input width).
         encoder_key: `FrameEncoder.key` of the encoder whose features trained the model.
+        family: the policy family (`citywalker.models.families.POLICY_FAMILIES`): `citywalker` (a file without
+            the field is one), `gnm`, `vint`, `nomad`.
+        network: the options of a family other than CityWalker (the fields of its config dataclass); those
+            families encode raw images themselves, so `model`, `encoder`, `encoder_dim` and `encoder_key` keep
+            their defaults.
         training: the full training config as plain data (None for untrained or imported weights).
         source: where the weights came from (`random`, `train`, `import:<file name>`).
         git_revision: the source revision that wrote the checkpoint, when known.
@@ -95,6 +100,8 @@ class PolicyConfig:
     training: dict[str, Any] | None = None
     source: str = "random"
     git_revision: str | None = None
+    family: str = "citywalker"
+    network: dict[str, Any] = field(default_factory=dict)
 
 
 def load_weights_only(path: str | Path) -> Any:
@@ -158,6 +165,27 @@ def save_policy(
         state.update({f"encoder.{k}": v.detach().cpu() for k, v in enc.state_dict().items()})
     path = Path(path)
     with atomic_path(path) as tmp:
+        torch.save({META_KEY: policy_meta(cfg), "state_dict": state}, tmp)
+    return cfg
+
+
+def save_family_policy(
+    path: str | Path,
+    family: str,
+    network: torch.nn.Module,
+    options: dict[str, Any],
+    *,
+    spec: PolicySpec,
+    training: dict[str, Any] | None = None,
+    source: str = "random",
+) -> PolicyConfig:
+    """Write a network of a family other than CityWalker (`options`: its config as plain data) as a policy
+    checkpoint, atomically; its tensors are stored under `model.` with the family's (the reference's) names."""
+    cfg = PolicyConfig(
+        spec=spec, family=family, network=dict(options), training=training, source=source, git_revision=git_revision()
+    )
+    state = {f"model.{k}": v.detach().cpu() for k, v in network.state_dict().items()}
+    with atomic_path(Path(path)) as tmp:
         torch.save({META_KEY: policy_meta(cfg), "state_dict": state}, tmp)
     return cfg
 
@@ -284,6 +312,7 @@ __all__ = [
     "migrate_checkpoint",
     "policy_meta",
     "read_checkpoint",
+    "save_family_policy",
     "save_policy",
     "tensor_digest",
     "with_image",

@@ -88,6 +88,25 @@ class Policy(nn.Module):
         return self.predict_features(self.encode(frames), coords)
 
 
+def _load_goal_image_policy(ckpt, path):
+    from citywalker.errors import CitywalkerError
+    from citywalker.models.baselines.policy import GoalImagePolicy
+    from citywalker.models.families import goal_image_family
+
+    try:
+        family = goal_image_family(ckpt.config.family, ckpt.config.network)
+    except (CitywalkerError, ValueError, TypeError) as e:
+        raise CheckpointError(f"{path}: family {ckpt.config.family!r} with {ckpt.config.network}: {e}") from None
+    network = family.build_network()
+    try:
+        network.load_state_dict(ckpt.model_state, strict=True)
+    except RuntimeError as e:
+        raise CheckpointError(
+            f"{path}: weights do not fit the stored {family.name} config: {str(e).splitlines()[0]}"
+        ) from None
+    return GoalImagePolicy(network, family, ckpt.config)
+
+
 def _build_encoder(enc_cfg, state: dict[str, torch.Tensor] | None, path) -> FrameEncoder:
     """Build the encoder; with stored weights, as an architecture on the meta device filled from them (no
     random initialisation, no download)."""
@@ -112,13 +131,16 @@ def _build_encoder(enc_cfg, state: dict[str, torch.Tensor] | None, path) -> Fram
     return encoder
 
 
-def load_policy(path: str | Path, device: str | torch.device = "cpu") -> Policy:
+def load_policy(path: str | Path, device: str | torch.device = "cpu"):
     """Load a policy checkpoint (from `citywalker train`, `save_policy` or `citywalker import-checkpoint`).
 
-    The encoder is rebuilt from the stored name and options (and stored weights, when the checkpoint carries
-    them) and must have the key the model was trained with; otherwise a `CheckpointError` says what differs.
+    CityWalker: a `Policy`; the encoder is rebuilt from the stored name and options (and stored weights, when the
+    checkpoint carries them) and must have the key the model was trained with; otherwise a `CheckpointError` says
+    what differs. GNM / ViNT / NoMaD (`PolicyConfig.family`): a `GoalImagePolicy` around the reference network.
     """
     ckpt = read_checkpoint(path)
+    if ckpt.config.family != "citywalker":
+        return _load_goal_image_policy(ckpt, path).to(device)
     model = build_model(ckpt, source=str(path))
     enc_cfg = ckpt.config.encoder
     weights = str(enc_cfg.options.get("weights", ""))
