@@ -11,13 +11,18 @@ def register(sub) -> None:
     p = add_command(
         sub,
         "import-checkpoint",
-        help="convert a released CityWalker (reference project) checkpoint into a citywalker policy checkpoint",
-        example="citywalker import-checkpoint CityWalker_2000hr.ckpt --out citywalker_2000h.ckpt",
-        description="Reads the reference project's Lightning checkpoint without running any pickled code, maps its "
-        "DINOv2 (torch.hub names) onto transformers' Dinov2Model and its network onto ours, accounts for every "
-        "tensor, and writes a checkpoint that `citywalker.load_policy` reads (encoder weights included).",
+        help="convert a released CityWalker, GNM, ViNT or NoMaD checkpoint into a citywalker policy checkpoint",
+        example="citywalker import-checkpoint CityWalker_2000hr.ckpt --out citywalker_2000h.ckpt\n"
+        "  citywalker import-checkpoint vint.pth --out vint.ckpt --label-rate 4",
+        description="Reads the file without running any pickled code. A reference CityWalker Lightning checkpoint: "
+        "its DINOv2 (torch.hub names) is mapped onto transformers' Dinov2Model and its network onto ours, every "
+        "tensor accounted for, encoder weights included. A GNM / ViNT release ({'model': the pickled nn.Module, "
+        "...}, gnm_large.pth, vint.pth) or a NoMaD state dict (nomad.pth): every class in the pickle is read as "
+        "inert data, the reference's tensor names load strictly into the same architecture, and the label rate "
+        "is the reference's 4 Hz unless --label-rate says otherwise. `citywalker.load_policy` reads the output.",
     )
     _reads_and_writes(p, run)
+    p.add_argument("--label-rate", type=float, default=None, help="Hz of a GNM / ViNT / NoMaD's data (default 4)")
     p = add_command(
         sub,
         "migrate-checkpoint",
@@ -36,9 +41,19 @@ def _reads_and_writes(p: argparse.ArgumentParser, func) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from citywalker.models.baselines.released import import_released
+    from citywalker.models.baselines.safe_pickle import load_inert
     from citywalker.models.import_official import import_official
 
     clock = Stopwatch()
+    raw = load_inert(args.checkpoint)  # runs nothing: refuses hostile pickles before either importer reads them
+    if not (isinstance(raw, dict) and isinstance(raw.get("state_dict"), dict)):
+        rel = import_released(args.checkpoint, args.out, label_rate_hz=args.label_rate or 4.0)
+        print(f"{rel.family}: {rel.tensors} tensors ({rel.layout}) → {rel.options}")
+        for note in rel.notes:
+            print(f"  note: {note}")
+        print(f"imported {args.checkpoint} → {args.out} in {clock}")
+        return 0
     report = import_official(args.checkpoint, args.out)
     m = report.model
     print(f"network: {report.model_tensors} tensors ({m.depth} layers × {m.width} wide × {m.heads} heads)")

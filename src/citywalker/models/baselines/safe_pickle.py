@@ -24,6 +24,7 @@ state dict `module.state_dict()` would have given.
 
 from __future__ import annotations
 
+import _compat_pickle
 import pickle
 import zipfile
 from collections import OrderedDict
@@ -212,6 +213,11 @@ class _Unpickler(pickle.Unpickler):
         self.inert: dict[str, type] = {}
 
     def find_class(self, module: str, name: str) -> Any:
+        # protocol-2 pickles spell some names as Python 2 did (`commands.Popen` is subprocess.Popen,
+        # `__builtin__.eval` builtins.eval): judge the Python 3 name, as unpickling would resolve it
+        if (module, name) in _compat_pickle.NAME_MAPPING:
+            module, name = _compat_pickle.NAME_MAPPING[(module, name)]
+        module = _compat_pickle.IMPORT_MAPPING.get(module, module)
         full = f"{module}.{name}"
         root = module.split(".")[0]
         if root in ("builtins", "__builtin__") and name in DATA_BUILTINS:
