@@ -9,9 +9,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 from citywalker.config import ConfigError, load_config
+from citywalker.dataset.goal_samples import GoalSampleConfig
 from citywalker.models.checkpoint import EncoderConfig
 from citywalker.models.citywalker import ModelConfig
 from citywalker.training.data import DataConfig, SyntheticConfig
@@ -70,6 +71,11 @@ class TrainConfig:
         loss: loss weights.
         optim: optimiser and schedule.
         trainer: devices, precision, epochs, logging.
+        family: the policy family (`citywalker.models.families.POLICY_FAMILIES`): `citywalker`, or a goal-image
+            baseline `gnm`, `vint`, `nomad`, which read raw images (`data.inputs`: `features` = the `pixels` image
+            cache of the family's size, `frames` = decoded live) and take neither `model`, `encoder` nor `loss`.
+        network: a baseline family's config options (e.g. `{context_size: 3, image_size: [96, 96]}`).
+        goal_samples: a baseline's goal draws (`citywalker.dataset.goal_samples.GoalSampleConfig`).
     """
 
     output_dir: str = "runs/citywalker"
@@ -80,13 +86,27 @@ class TrainConfig:
     loss: LossConfig = field(default_factory=LossConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
     trainer: TrainerConfig = field(default_factory=TrainerConfig)
+    family: str = "citywalker"
+    network: dict[str, Any] = field(default_factory=dict)
+    goal_samples: GoalSampleConfig = field(default_factory=GoalSampleConfig)
 
     def validate(self) -> None:
+        if self.family == "citywalker" and (self.network or self.goal_samples != GoalSampleConfig()):
+            raise ConfigError(
+                "network and goal_samples configure GNM / ViNT / NoMaD runs; CityWalker's size is `model`"
+            )
+        if self.family != "citywalker" and self.synthetic is not None:
+            raise ConfigError(f"the synthetic task has no images; a {self.family} run needs data.datasets")
         if self.synthetic is not None and self.data.datasets:
             raise ConfigError("give either data.datasets or synthetic, not both")
         if self.synthetic is None and not self.data.datasets:
             raise ConfigError("data.datasets is empty: name the dataset folders to train on (or use synthetic)")
-        if self.data.inputs == "frames" and self.loss.feature and not self.data.future_frames:
+        if (
+            self.family == "citywalker"
+            and self.data.inputs == "frames"
+            and self.loss.feature
+            and not self.data.future_frames
+        ):
             raise ConfigError("data.inputs 'frames' with the feature loss needs data.future_frames: true")
 
 
@@ -110,10 +130,14 @@ def finetune_config(path: str | Path, checkpoint: str | Path, overrides: list[st
         raise ConfigError(f"{path}: cannot read: {e}") from e
     if not isinstance(raw, dict):
         raise ConfigError(f"{path}: expected a mapping at the top level")
-    fixed = [k for k in ("model", "encoder") if k in raw]
-    fixed += [o.split("=")[0] for o in overrides or [] if o.split(".")[0].split("=")[0] in ("model", "encoder")]
+    taken = ("model", "encoder", "family", "network")
+    fixed = [k for k in taken if k in raw]
+    fixed += [o.split("=")[0] for o in overrides or [] if o.split(".")[0].split("=")[0] in taken]
     if fixed:
-        raise ConfigError(f"{path}: fine-tuning takes model and encoder from {checkpoint}; remove {fixed}")
+        raise ConfigError(f"{path}: fine-tuning takes model, encoder and family from {checkpoint}; remove {fixed}")
     policy = read_checkpoint(checkpoint).config
-    raw = dict(raw, model=to_dict(policy.model), encoder=to_dict(policy.encoder))
+    if policy.family == "citywalker":
+        raw = dict(raw, model=to_dict(policy.model), encoder=to_dict(policy.encoder))
+    else:
+        raw = dict(raw, family=policy.family, network=dict(policy.network))
     return from_dict(TrainConfig, apply_overrides(raw, overrides or []), source=str(path))

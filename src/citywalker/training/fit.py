@@ -172,6 +172,12 @@ def train(
     if not is_launched_rank():
         claim(out / "identity.json", run_identity(cfg, init_from), "use another output_dir for other settings")
     L.seed_everything(cfg.trainer.seed, workers=True, verbose=False)
+    if cfg.family != "citywalker":
+        module, dm = _goal_image_run(cfg, datamodule, init_from)
+        n = sum(p.numel() for p in module.model.parameters())
+        return _fit(
+            cfg, module, dm, out, init_from, resume, progress, f"{cfg.family} network ({n / 1e6:.2f} M parameters)"
+        )
     if encoder is None and init_from is not None:  # fine-tuning: the checkpoint's encoder, with its weights
         from citywalker.models.policy import load_policy
 
@@ -189,6 +195,35 @@ def train(
     module = build_module(cfg, dm.policy_spec(), encoder, with_encoder=frames or stored)
     if init_from is not None:
         load_initial_weights(module, init_from)
+    m = module.model.cfg
+    n = sum(p.numel() for p in module.model.parameters())
+    return _fit(
+        cfg, module, dm, out, init_from, resume, progress, f"{m.depth} × {m.width} network ({n / 1e6:.2f} M parameters)"
+    )
+
+
+def _goal_image_run(cfg: TrainConfig, datamodule, init_from):
+    """The LightningModule and DataModule of a GNM / ViNT / NoMaD run (`citywalker.training.goal_image`)."""
+    from citywalker.models.families import goal_image_family
+    from citywalker.training.goal_image import GoalImageDataModule, GoalImageLightning
+
+    family = goal_image_family(cfg.family, cfg.network)
+    dm = datamodule or GoalImageDataModule(cfg.data, family, cfg.goal_samples)
+    module = GoalImageLightning(family, dm.policy_spec(), cfg.optim, cfg.trainer.seed, to_dict(cfg))
+    if init_from is not None:
+        ckpt = read_checkpoint(init_from)
+        if ckpt.config.family != cfg.family or ckpt.config.network != to_dict(family.cfg):
+            raise CheckpointError(
+                f"{init_from}: a {ckpt.config.family} {ckpt.config.network}, not this run's {cfg.family} {to_dict(family.cfg)}"
+            )
+        module.model.load_state_dict(ckpt.model_state, strict=True)
+    return module, dm
+
+
+def _fit(
+    cfg: TrainConfig, module: L.LightningModule, dm, out: Path, init_from, resume, progress: bool, what: str
+) -> TrainResult:
+    """Run Lightning on `module` and `dm` with the run's devices, precision, checkpoints and logs."""
     dm = SeededData(dm, cfg.trainer.seed)
     world = cfg.trainer.devices * cfg.trainer.num_nodes
     strategy = "auto"
@@ -228,13 +263,7 @@ def train(
             default_root_dir=str(out),
         )
         if progress and trainer.is_global_zero:
-            n = sum(p.numel() for p in module.model.parameters())
-            m = module.model.cfg
-            print(
-                f"training {m.depth} × {m.width} network ({n / 1e6:.2f} M parameters) for {cfg.trainer.max_epochs} "
-                f"epochs → {out}",
-                flush=True,
-            )
+            print(f"training {what} for {cfg.trainer.max_epochs} epochs → {out}", flush=True)
         trainer.fit(module, datamodule=dm, ckpt_path=str(resume) if resume else None)
     return TrainResult(out, out / "last.ckpt", trainer.current_epoch, trainer.global_step)
 

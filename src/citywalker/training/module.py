@@ -50,6 +50,41 @@ class OptimConfig:
             raise ValueError(f"need lr > 0, weight_decay ≥ 0, warmup_steps ≥ 0; got {self}")
 
 
+def lr_schedule(module: L.LightningModule, params, cfg: OptimConfig) -> dict[str, Any]:
+    """AdamW over `params` (decay on every parameter, as the reference: AdamW's default 0.01 on all weights) with
+    `cfg`'s warm-up and schedule, stepped per optimiser step: Lightning's `configure_optimizers` answer."""
+    opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
+    total = max(1, total_steps(module.trainer))
+    warm = cfg.warmup_steps
+
+    def factor(step: int) -> float:
+        if step < warm:
+            return (step + 1) / warm
+        if cfg.schedule == "constant":
+            return 1.0
+        progress = min(1.0, (step - warm) / max(1, total - warm))
+        return 0.5 * (1.0 + math.cos(math.pi * progress))
+
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, factor)
+    return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
+
+
+def total_steps(t: L.Trainer) -> int:
+    """Optimiser steps of the whole run, for the schedule. Counted from the datamodule's loader length, not
+    with `trainer.estimated_stepping_batches`, which would start iterating the training loader before a
+    resumed run has restored the loader's state (and so change the resumed epoch's order)."""
+    dm = getattr(t, "datamodule", None)
+    if dm is None or t.max_epochs is None or t.max_epochs < 0 or t.accumulate_grad_batches != 1:
+        return int(t.estimated_stepping_batches)
+    per_epoch = len(dm.train_dataloader())
+    if isinstance(t.limit_train_batches, int):
+        per_epoch = min(per_epoch, t.limit_train_batches)
+    elif t.limit_train_batches is not None:
+        per_epoch = int(per_epoch * t.limit_train_batches)
+    steps = per_epoch * t.max_epochs
+    return min(steps, t.max_steps) if t.max_steps and t.max_steps > 0 else steps
+
+
 class CityWalkerLightning(L.LightningModule):
     """Trains `CityWalkerModel`; see the module docstring for the batch contract."""
 
@@ -130,38 +165,7 @@ class CityWalkerLightning(L.LightningModule):
         self._step(batch, "val")
 
     def configure_optimizers(self):
-        cfg = self.optim_cfg
-        # decay on every parameter, as the reference (AdamW's default 0.01 on all weights)
-        opt = torch.optim.AdamW(self.model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-        total = max(1, self._total_steps())
-        warm = cfg.warmup_steps
-
-        def factor(step: int) -> float:
-            if step < warm:
-                return (step + 1) / warm
-            if cfg.schedule == "constant":
-                return 1.0
-            progress = min(1.0, (step - warm) / max(1, total - warm))
-            return 0.5 * (1.0 + math.cos(math.pi * progress))
-
-        sched = torch.optim.lr_scheduler.LambdaLR(opt, factor)
-        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
-
-    def _total_steps(self) -> int:
-        """Optimiser steps of the whole run, for the schedule. Counted from the datamodule's loader length, not
-        with `trainer.estimated_stepping_batches`, which would start iterating the training loader before a
-        resumed run has restored the loader's state (and so change the resumed epoch's order)."""
-        t = self.trainer
-        dm = getattr(t, "datamodule", None)
-        if dm is None or t.max_epochs is None or t.max_epochs < 0 or t.accumulate_grad_batches != 1:
-            return int(t.estimated_stepping_batches)
-        per_epoch = len(dm.train_dataloader())
-        if isinstance(t.limit_train_batches, int):
-            per_epoch = min(per_epoch, t.limit_train_batches)
-        elif t.limit_train_batches is not None:
-            per_epoch = int(per_epoch * t.limit_train_batches)
-        steps = per_epoch * t.max_epochs
-        return min(steps, t.max_steps) if t.max_steps and t.max_steps > 0 else steps
+        return lr_schedule(self, self.model.parameters(), self.optim_cfg)
 
     def policy_config(self) -> PolicyConfig:
         from citywalker.config import git_revision

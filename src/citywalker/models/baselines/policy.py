@@ -23,6 +23,17 @@ from citywalker.models.baselines.families import GoalImageFamily
 from citywalker.models.encoders.preprocess import IMAGENET_MEAN, IMAGENET_STD, normalize, resize
 
 
+def stack_frames(frames: torch.Tensor, hw: tuple[int, int]) -> torch.Tensor:
+    """(B, T, 3, H, W) RGB in [0, 1] → (B, 3·T, h, w): resized to `hw` (bilinear, antialiased; a no-op for
+    frames of that size, e.g. from the `pixels` cache), ImageNet-normalised, frames on channels oldest first —
+    the reference's input, in training and at run time alike."""
+    if frames.ndim != 5 or frames.shape[2] != 3:
+        raise ValueError(f"frames must be (B, T, 3, H, W), got {tuple(frames.shape)}")
+    b, t = frames.shape[:2]
+    x = normalize(resize(frames.reshape(b * t, *frames.shape[2:]).float(), hw), IMAGENET_MEAN, IMAGENET_STD)
+    return x.reshape(b, t * 3, *x.shape[-2:])
+
+
 class GoalImagePolicy(nn.Module):
     """Network + family + checkpoint config, in eval mode, no gradients.
 
@@ -54,13 +65,8 @@ class GoalImagePolicy(nn.Module):
         return super().train(False)
 
     def preprocess(self, frames: torch.Tensor) -> torch.Tensor:
-        """(B, T, 3, H, W) RGB in [0, 1] → (B, 3·T, h, w) resized, ImageNet-normalised, frames on channels."""
-        if frames.ndim != 5 or frames.shape[2] != 3:
-            raise ValueError(f"frames must be (B, T, 3, H, W), got {tuple(frames.shape)}")
-        b, t = frames.shape[:2]
-        x = resize(frames.reshape(b * t, *frames.shape[2:]).float(), self.family.image_hw)
-        x = normalize(x, IMAGENET_MEAN, IMAGENET_STD)
-        return x.reshape(b, t * 3, *x.shape[-2:])
+        """(B, T, 3, H, W) RGB in [0, 1] → (B, 3·T, h, w): `stack_frames` at the family's size."""
+        return stack_frames(frames.to(self.device), self.family.image_hw)
 
     @torch.no_grad()
     def predict_preprocessed(self, obs: torch.Tensor, goal: torch.Tensor, goal_mask=None, generator=None):

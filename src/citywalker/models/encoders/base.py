@@ -50,7 +50,9 @@ class FrameEncoder(nn.Module):
 
 
 ENCODERS: Registry[FrameEncoder] = Registry(
-    "encoder", "citywalker.encoders", [f"citywalker.models.encoders.{m}" for m in ("tiny", "efficientnet", "dinov2")]
+    "encoder",
+    "citywalker.encoders",
+    [f"citywalker.models.encoders.{m}" for m in ("tiny", "efficientnet", "dinov2", "pixels")],
 )
 
 
