@@ -42,7 +42,9 @@ class EvalSet:
     coords (N, C + 1, 2) float32: C past positions (last = (0, 0)) and the target;
     waypoints (N, H, 2) float32: ground-truth future positions; arrival (N,) float32 0/1;
     step_length (N,) metres (or VO units for web clips) per step: multiply step units by it to get metres;
-    flags (N, 6) bool in SCENARIOS order, or None until labelled; flag_source names the labeller.
+    flags (N, 6) bool in SCENARIOS order, or None until labelled; flag_source names the labeller;
+    target_rows (N,) int pose row of the target's frame (the goal image of GNM / ViNT / NoMaD), or None in sets
+    drawn before it was stored.
     """
 
     clip_ids: np.ndarray
@@ -57,6 +59,7 @@ class EvalSet:
     flags: np.ndarray | None = None
     flag_source: str | None = None
     info: dict[str, Any] = field(default_factory=dict)  # seed, sample config, dataset root, split
+    target_rows: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n, c, h = len(self.clip_ids), self.context, self.horizon
@@ -74,6 +77,8 @@ class EvalSet:
             arr = np.asarray(getattr(self, name))
             if arr.shape != shape:
                 raise ValueError(f"EvalSet.{name}: expected shape {shape}, got {arr.shape}")
+        if self.target_rows is not None and np.asarray(self.target_rows).shape != (n,):
+            raise ValueError(f"EvalSet.target_rows: expected shape {(n,)}, got {np.shape(self.target_rows)}")
         if self.flags is not None and np.asarray(self.flags).shape != (n, len(SCENARIOS)):
             raise ValueError(f"EvalSet.flags: expected shape {(n, len(SCENARIOS))}, got {np.shape(self.flags)}")
 
@@ -99,6 +104,8 @@ class EvalSet:
         arrays["clip_ids"] = arrays["clip_ids"].astype(str)
         if self.flags is not None:
             arrays["flags"] = np.asarray(self.flags, dtype=bool)
+        if self.target_rows is not None:
+            arrays["target_rows"] = np.asarray(self.target_rows, dtype=np.int64)
         arrays["meta"] = np.array(json.dumps({"flag_source": self.flag_source, "info": self.info}))
         with atomic_path(path) as tmp:
             np.savez(tmp, **arrays)
@@ -119,7 +126,8 @@ class EvalSet:
     def subset(self, mask: np.ndarray) -> EvalSet:
         take = {name: np.asarray(getattr(self, name))[mask] for name in SAMPLE_ARRAYS}
         flags = None if self.flags is None else np.asarray(self.flags)[mask]
-        return EvalSet(**take, flags=flags, flag_source=self.flag_source, info=dict(self.info))
+        rows = None if self.target_rows is None else np.asarray(self.target_rows)[mask]
+        return EvalSet(**take, flags=flags, flag_source=self.flag_source, info=dict(self.info), target_rows=rows)
 
 
 def eval_set_path(root: str | Path, split: str) -> Path:

@@ -203,7 +203,7 @@ class Track:
 class Sample:
     """One drawn sample (agent frame at t, step units). Shapes (C = context, H = horizon): coords (C + 1, 2),
     waypoints (H, 2), obs_rows / obs_times (C,), future_rows / future_times (H,). `target_offset` = label steps
-    from t to the target."""
+    from t to the target, `target_row` the pose row of the walked position it was taken from."""
 
     clip_id: str
     t: float
@@ -217,6 +217,7 @@ class Sample:
     future_times: np.ndarray
     step_length: float
     flags: np.ndarray | None = None
+    target_row: int = -1
 
 
 # ---------------------------------------------------------------------------------------------- grid
@@ -494,6 +495,7 @@ def draw_sample(
         future_times=tr.t[j + 1 : last].copy(),
         step_length=s,
         flags=None if tr.flags is None else tr.flags[j].copy(),
+        target_row=int(tr.rows[j + k]),
     )
 
 
@@ -524,6 +526,7 @@ def build_eval_set(dataset: Dataset, split: str, seed: int, config: SampleConfig
         arrival=np.array([s.arrival for s in samples], dtype=np.float32),
         step_length=np.array([s.step_length for s in samples]),
         flags=np.stack([s.flags for s in samples]) if have_flags else None,
+        target_rows=np.array([s.target_row for s in samples], dtype=np.int64),
         flag_source=dataset.meta(samples[0].clip_id).get("scenario_flags", {}).get("source") if have_flags else None,
         info={
             "seed": seed,

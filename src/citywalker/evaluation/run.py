@@ -184,8 +184,14 @@ def evaluate(
         if name in BASELINES:
             raise ConfigError(f"method name {name!r} is taken by a baseline; choose another (name=path)")
         policy = load_policy(str(path))
-        check_spec(policy.spec, evalset, str(path))
-        wps, logits, source = predict_checkpoint(policy, dataset, evalset, batch_size, progress)
+        if policy.spec.goal == "image":
+            from citywalker.evaluation.goal_image import check_goal_image_policy, predict_goal_image
+
+            check_goal_image_policy(policy, evalset, str(path))
+            wps, logits, source = predict_goal_image(policy, dataset, evalset, progress=progress, seed=seed)
+        else:
+            check_spec(policy.spec, evalset, str(path))
+            wps, logits, source = predict_checkpoint(policy, dataset, evalset, batch_size, progress)
         cfg = policy.config
         methods.append(
             MethodResult(
@@ -197,7 +203,8 @@ def evaluate(
                 {
                     "checkpoint": str(path),
                     "weights": cfg.source,
-                    "encoder": cfg.encoder.name,
+                    "family": cfg.family,
+                    "encoder": cfg.encoder.name if cfg.family == "citywalker" else "its own (raw images)",
                     "encoder_key": cfg.encoder_key,
                     "checkpoint_git_revision": cfg.git_revision,
                     "inputs": source,

@@ -214,7 +214,8 @@ def _goal_image_run(cfg: TrainConfig, datamodule, init_from):
         ckpt = read_checkpoint(init_from)
         if ckpt.config.family != cfg.family or ckpt.config.network != to_dict(family.cfg):
             raise CheckpointError(
-                f"{init_from}: a {ckpt.config.family} {ckpt.config.network}, not this run's {cfg.family} {to_dict(family.cfg)}"
+                f"{init_from}: a {ckpt.config.family} {ckpt.config.network}, not this run's "
+                f"{cfg.family} {to_dict(family.cfg)}"
             )
         module.model.load_state_dict(ckpt.model_state, strict=True)
     return module, dm

@@ -28,17 +28,11 @@ from citywalker.dataset.samples import SampleIndex
 from citywalker.models.baselines.families import GoalImageFamily
 from citywalker.models.baselines.policy import stack_frames
 from citywalker.models.checkpoint import META_KEY, PolicyConfig, policy_meta
-from citywalker.models.encoders.pixels import PixelsConfig, PixelsEncoder, as_images
+from citywalker.models.encoders.pixels import as_images
 from citywalker.spec import PolicySpec
 from citywalker.training.data import CityWalkDataModule, DataConfig, _Features
 from citywalker.training.module import OptimConfig, lr_schedule
 from citywalker.training.sampling import mix_seed
-
-
-def pixels_key(family: GoalImageFamily) -> str:
-    """The `pixels` cache key of the family's image size."""
-    h, w = family.image_hw
-    return PixelsEncoder(PixelsConfig(width=w, height=h)).key
 
 
 class GoalSampleDataset(TorchDataset):
@@ -56,7 +50,7 @@ class GoalSampleDataset(TorchDataset):
         self.dataset, self.samples, self.family, self.goal = dataset, samples, family, goal
         self.hw, self.stored_seed = family.image_hw, stored_seed
         if inputs == "features":
-            self._src: _Features | FrameReader = _Features(dataset, pixels_key(family))
+            self._src: _Features | FrameReader = _Features(dataset, family.pixels_key)
         else:
             self._src = FrameReader(dataset, (self.hw[1], self.hw[0]))
 

@@ -70,6 +70,14 @@ class GoalImageFamily:
         """(height, width) the frames are resized to (the config holds the reference's (width, height))."""
         return int(self.cfg.image_size[1]), int(self.cfg.image_size[0])
 
+    @property
+    def pixels_key(self) -> str:
+        """The key of the `pixels` image cache of the family's size (what training and evaluation read)."""
+        from citywalker.models.encoders.pixels import PixelsConfig, PixelsEncoder
+
+        h, w = self.image_hw
+        return PixelsEncoder(PixelsConfig(width=w, height=h)).key
+
     def build_network(self) -> nn.Module:
         return self.network_class(self.cfg)
 
