@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from citywalker.cli.common import Stopwatch, add_command, add_threads_option, set_threads
+from citywalker.config import ConfigError
 
 
 def register(sub) -> None:
@@ -15,9 +16,18 @@ def register(sub) -> None:
         sub,
         "closed-loop",
         help="closed-loop benchmark in the simulator: success, collisions, red lights, time, path ratio",
-        example="citywalker closed-loop --checkpoint runs/best.ckpt --episodes 24 --gps-noise 0 2.5 5 --out cl/",
+        example="citywalker closed-loop --checkpoint runs/best.ckpt --episodes 24 --gps-noise 0 2.5 5 --out cl/\n"
+        "  citywalker closed-loop --checkpoint cw.ckpt --planners policy vint nomad straight "
+        "--planner-checkpoint vint=vint.ckpt nomad=nomad.ckpt --out cl/",
     )
     p.add_argument("--checkpoint", type=Path, default=None, help="policy checkpoint (needed for the policy planner)")
+    p.add_argument(
+        "--planner-checkpoint",
+        nargs="*",
+        default=[],
+        metavar="NAME=CKPT",
+        help="checkpoints of other planners, e.g. vint=vint.ckpt nomad=nomad.ckpt (run on a topological map)",
+    )
     p.add_argument("--episodes", type=int, default=d.episodes, help="episodes per planner and GPS level")
     p.add_argument("--gps-noise", type=float, nargs="+", default=list(d.gps_noise), help="GPS σ levels (m)")
     p.add_argument(
@@ -86,7 +96,13 @@ def run(args) -> int:
 
     watch = Stopwatch()
     set_threads(args)
-    rows = run_closed_loop(config_from_args(args), args.checkpoint, args.out)
+    named = {}
+    for item in args.planner_checkpoint:
+        name, sep, path = item.partition("=")
+        if not sep or not name or not path:
+            raise ConfigError(f"--planner-checkpoint wants NAME=CKPT, got {item!r}")
+        named[name] = path
+    rows = run_closed_loop(config_from_args(args), args.checkpoint, args.out, checkpoints=named)
     print((args.out / "closed_loop.md").read_text())
     best = ", ".join(
         f"{r['planner']} σ={r['gps_noise']:g}: {100 * r['success_rate']:.0f} %" for r in rows if r["group"] == "all"

@@ -172,6 +172,8 @@ def run_episode(
     )
     kwargs = {"start": tuple(route.local[0])} if cfg.start_known and cfg.position_source != "gps" else {}
     estimator = build_estimator(cfg.position_source, robot.geo, **kwargs)
+    if callable(getattr(planner, "prepare", None)):  # a topological map of the route, recorded beforehand
+        planner.prepare(robot.env)
     planner.reset()
     step_length = getattr(planner, "step_length", cfg.robot.cruise_speed_mps)
     r = cfg.robot
@@ -306,8 +308,15 @@ def load_done(path: Path) -> dict[tuple, EpisodeResult]:
     return done
 
 
-def run_closed_loop(cfg: ClosedLoopConfig, checkpoint: str | Path | None, out_dir: str | Path, progress: bool = True):
+def run_closed_loop(
+    cfg: ClosedLoopConfig,
+    checkpoint: str | Path | None,
+    out_dir: str | Path,
+    progress: bool = True,
+    checkpoints: dict[str, str | Path] | None = None,
+):
     """Run every (planner, noise level, episode) not yet in `out_dir/episodes.jsonl`; write the reports.
+    `checkpoint` is the `policy` planner's; `checkpoints` those of other planners by name (`vint`, …).
     Returns the summary rows."""
     from tqdm import tqdm
 
@@ -319,9 +328,10 @@ def run_closed_loop(cfg: ClosedLoopConfig, checkpoint: str | Path | None, out_di
     out.mkdir(parents=True, exist_ok=True)
     claim(out / "identity.json", Identity("closed-loop run", cfg.episode_settings()), hint)
     planners: dict[str, Any] = {}
+    ckpts = {**(checkpoints or {}), **({"policy": checkpoint} if checkpoint is not None else {})}
     for name in cfg.planners:
-        options = {"checkpoint": str(checkpoint)} if name == "policy" else {}
-        inputs = {"checkpoint": file_digest(checkpoint)} if name == "policy" else {}
+        options = {"checkpoint": str(ckpts[name])} if name in ckpts else {}
+        inputs = {"checkpoint": file_digest(ckpts[name])} if name in ckpts else {}
         claim(out / f"planner-{name}.json", Identity(f"{name} planner", {"name": name}, inputs), hint)
         planners[name] = build_planner(name, options, cfg.robot)
     jobs = [

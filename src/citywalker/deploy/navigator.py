@@ -16,7 +16,8 @@ producing silent garbage.
 
 `StraightPlanner` has the same interface and walks straight at the sub-goal: the closed-loop baseline.
 
-Planners are registered by name (`PLANNERS`: `policy`, `straight`; other packages add theirs through the entry
+Planners are registered by name (`PLANNERS`: `policy`, `straight`, and `gnm`, `vint`, `nomad` on a topological map
+of goal images, `citywalker.deploy.topomap`; other packages add theirs through the entry
 point group `citywalker.planners`) and built for a robot: `build_planner("policy", {"checkpoint": PATH}, robot)`.
 """
 
@@ -284,7 +285,9 @@ class StraightPlannerConfig:
     max_pose_age_s: float = 3.0
 
 
-PLANNERS: Registry[Planner] = Registry("planner", "citywalker.planners", ["citywalker.deploy.navigator"])
+PLANNERS: Registry[Planner] = Registry(
+    "planner", "citywalker.planners", ["citywalker.deploy.navigator", "citywalker.deploy.topomap"]
+)
 
 
 @PLANNERS.register("policy", config=PolicyPlannerConfig)

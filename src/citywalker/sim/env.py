@@ -288,6 +288,16 @@ class Env:
             self.camera_pose(), self.intrinsics, c.width, c.height, self._t, self.crowd.instances(self.world)
         )
 
+    def render_at(self, x: float, y: float, heading: float) -> np.ndarray:
+        """The robot camera's view (H, W, 3) uint8 from another pose (world metres, heading from north,
+        clockwise), now, with the crowd where it is: e.g. the images of a route's topological map."""
+        saved = self._x, self._y, self._h
+        self._x, self._y, self._h = float(x), float(y), float(heading)
+        try:
+            return self.render()
+        finally:
+            self._x, self._y, self._h = saved
+
     def odometry_truth(self) -> tuple[float, float, float]:
         """Drift-free odometry: the true pose in the start frame (x right, y forward, heading clockwise)."""
         p0, h0 = self._start

@@ -119,6 +119,17 @@ class GoalImageFamily:
         dist, action = network(obs, goal)
         return Inference(dist[:, 0], action[:, :, :2])
 
+    def localize(
+        self, network: nn.Module, obs: torch.Tensor, goals: torch.Tensor, close_threshold: float, generator=None
+    ):
+        """Topological-map localisation as the reference deploys it: one observation (1, 3·C, h, w) against K
+        node images (K, 3, h, w) → (closest node, chosen node, distances (K,), the chosen node's waypoints (H, 2)
+        robot frame). The closest node is the one predicted nearest; once it is within `close_threshold` label
+        steps, the next one is chosen."""
+        out = self.infer(network, obs.expand(len(goals), -1, -1, -1), goals, generator=generator)
+        closest, chosen = choose_subgoal(out.distance, close_threshold)
+        return closest, chosen, out.distance, out.waypoints[chosen]
+
     def loss(self, network: nn.Module, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         """The reference's loss on a batch (see the module docstring): `obs` (B, 3·context, h, w), `goal`
         (B, 3, h, w), `actions` (B, H, 2 or 4) robot frame, `distance` (B,), `action_mask` (B,) → named terms,
@@ -133,6 +144,14 @@ class GoalImageFamily:
             "dist_loss": dist_loss,
             "action_loss": action_loss,
         }
+
+
+def choose_subgoal(distance: torch.Tensor, close_threshold: float) -> tuple[int, int]:
+    """(closest, chosen) indices: the argmin of the predicted distances, and the next index once that one is
+    within `close_threshold` (the last index stays)."""
+    closest = int(torch.argmin(distance))
+    chosen = min(closest + int(float(distance[closest]) < close_threshold), len(distance) - 1)
+    return closest, chosen
 
 
 class GNMFamily(GoalImageFamily):
@@ -159,6 +178,17 @@ class NoMaDFamily(GoalImageFamily):
         cond = network("vision_encoder", obs_img=obs, goal_img=goal, input_goal_mask=mask)
         dist = network("dist_pred_net", obsgoal_cond=cond)[:, 0]
         return Inference(dist, sample_actions(network, cond, generator))
+
+    def localize(
+        self, network: nn.Module, obs: torch.Tensor, goals: torch.Tensor, close_threshold: float, generator=None
+    ):
+        """As the base class, but the diffusion samples the chosen node's waypoints only (the reference's way)."""
+        k = len(goals)
+        mask = torch.zeros(k, dtype=torch.long, device=obs.device)
+        cond = network("vision_encoder", obs_img=obs.expand(k, -1, -1, -1), goal_img=goals, input_goal_mask=mask)
+        dist = network("dist_pred_net", obsgoal_cond=cond)[:, 0]
+        closest, chosen = choose_subgoal(dist, close_threshold)
+        return closest, chosen, dist, sample_actions(network, cond[chosen : chosen + 1], generator)[0]
 
     def loss(self, network: nn.Module, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         obs, goal = batch["obs"], batch["goal"]
