@@ -10,7 +10,11 @@ Both must give the same waypoints (max |difference| reported). Steps of the two 
 both see the same machine load; the speedup is given on wall time and on process CPU time. Then steps/s of
 both with EfficientNet-Lite0 (224×224) and the cpu_small network (4 × 256).
 
-    python bench/policy_latency.py [--steps 2] [--threads 2]
+The baselines (GNM, ViNT, NoMaD at the reference's sizes, random weights, 360×640 frames): steps/s of one
+`predict` (context frames + one goal image; NoMaD samples its 10 diffusion steps) and of one topological-map
+localisation against 9 nodes, what each closed-loop plan costs (`citywalker.deploy.topomap`).
+
+    python bench/policy_latency.py [--steps 2] [--family-steps 3] [--threads 2]
 
 The last line of standard output is the JSON.
 """
@@ -25,6 +29,7 @@ from collections import deque
 
 import torch
 
+from _baselines import GOAL_IMAGE_FAMILIES, family_policy
 from _policy import CPU_SMALL, random_policy
 from citywalker.models import EncoderConfig, ModelConfig, Policy
 
@@ -71,10 +76,31 @@ def compare(policy: Policy, steps: int) -> dict:
     }
 
 
+def family_latency(name: str, steps: int) -> dict:
+    policy = family_policy(name)
+    g = torch.Generator().manual_seed(0)
+    c = policy.spec.context
+    frames, goal = torch.rand(1, c, 3, 360, 640, generator=g), torch.rand(1, 3, 360, 640, generator=g)
+    nodes = policy.preprocess(torch.rand(9, 1, 3, 360, 640, generator=g))
+    policy.predict(frames, goal, generator=g)
+    w = time.perf_counter()
+    for _ in range(steps):
+        policy.predict(frames, goal, generator=g)
+    predict = steps / (time.perf_counter() - w)
+    obs = policy.preprocess(frames)
+    w = time.perf_counter()
+    with torch.no_grad():
+        for _ in range(steps):
+            policy.family.localize(policy.network, obs, nodes, 3.0, g)
+    localize = steps / (time.perf_counter() - w)
+    return {"predict_steps_per_s": round(predict, 2), "localize_9_nodes_steps_per_s": round(localize, 2)}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=2, help="timed steps at the paper's configuration")
     ap.add_argument("--lite-steps", type=int, default=10, help="timed steps with efficientnet-lite0")
+    ap.add_argument("--family-steps", type=int, default=3, help="timed steps of each baseline (0 = none)")
     ap.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     args = ap.parse_args()
     if args.threads:
@@ -88,6 +114,10 @@ def main() -> None:
     lite = random_policy(EncoderConfig("efficientnet-lite0"), CPU_SMALL)
     res_lite = compare(lite, args.lite_steps)
     print("efficientnet-lite0", res_lite, flush=True)
+    families = {}
+    for name in GOAL_IMAGE_FAMILIES if args.family_steps > 0 else ():
+        families[name] = family_latency(name, args.family_steps)
+        print(name, families[name], flush=True)
     out = {
         "bench": "policy_latency",
         "machine": f"{platform.machine()}, {torch.get_num_threads()} torch threads, no GPU",
@@ -96,6 +126,7 @@ def main() -> None:
         "goal_speedup": 4.5,
         "paper_dinov2_base": res_paper,
         "efficientnet_lite0": res_lite,
+        "families": families,
         "meets_goal": res_paper["speedup"] >= 4.5 and res_paper["max_abs_waypoint_diff"] < 1e-4,
     }
     print(json.dumps(out))

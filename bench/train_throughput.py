@@ -8,7 +8,11 @@ AdamW) on batches that carry cached features (how citywalker trains) and on batc
 Configurations: `cpu_small` (configs/cpu_small.yaml: EfficientNet-Lite0 224×224 features, 4 × 256 transformer)
 and `paper` (configs/citywalker_2000h.yaml: DINOv2 ViT-B/14 350×630 with random weights, 16 × 768).
 
-    python bench/train_throughput.py [--configs cpu_small paper] [--threads 2]
+The baselines (`--families gnm vint nomad`, at the reference's sizes): training steps/s and samples/s of their
+own loss on preprocessed image batches (85×64 or 96×96, what the `pixels` cache serves), beside the CityWalker
+feature steps of the same run.
+
+    python bench/train_throughput.py [--configs cpu_small paper] [--families gnm vint nomad] [--threads 2]
 
 The last line of standard output is the JSON.
 """
@@ -23,6 +27,7 @@ from pathlib import Path
 
 import torch
 
+from _baselines import GOAL_IMAGE_FAMILIES, family_policy, training_batch
 from citywalker.models.checkpoint import EncoderConfig
 from citywalker.spec import PolicySpec
 from citywalker.training import load_train_config
@@ -99,9 +104,32 @@ def run(name: str) -> dict:
     }
 
 
+def run_family(name: str, n: int = 8, steps: int = 2) -> dict:
+    """Training steps/s of a baseline family's loss (forward, backward, AdamW) on batches of `n`."""
+    policy = family_policy(name)
+    fam, net = policy.family, policy.network.train().requires_grad_(True)
+    opt = torch.optim.AdamW(net.parameters(), lr=1e-4)
+    g = torch.Generator().manual_seed(0)
+
+    def one() -> None:
+        opt.zero_grad(set_to_none=True)
+        fam.loss(net, training_batch(fam, n, g))["loss"].backward()
+        opt.step()
+
+    one()
+    w = time.perf_counter()
+    for _ in range(steps):
+        one()
+    sps = steps / (time.perf_counter() - w)
+    params = round(sum(p.numel() for p in net.parameters()) / 1e6, 1)
+    out = {"params_M": params, "batch": n, "image_hw": list(fam.image_hw)}
+    return {**out, "steps_per_s": round(sps, 3), "samples_per_s": round(sps * n, 2)}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--configs", nargs="+", default=list(CONFIGS), choices=list(CONFIGS))
+    ap.add_argument("--families", nargs="*", default=list(GOAL_IMAGE_FAMILIES), choices=list(GOAL_IMAGE_FAMILIES))
     ap.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     args = ap.parse_args()
     if args.threads:
@@ -111,6 +139,10 @@ def main() -> None:
     for name in args.configs:
         results[name] = run(name)
         print(name, results[name], flush=True)
+    families = {}
+    for name in args.families:
+        families[name] = run_family(name)
+        print(name, families[name], flush=True)
     out = {
         "bench": "train_throughput",
         "machine": f"{platform.machine()}, {torch.get_num_threads()} torch threads, no GPU"
@@ -118,6 +150,7 @@ def main() -> None:
         else torch.cuda.get_device_name(),
         "goal_speedup": 100,
         "results": results,
+        "families": families,
         "meets_goal": all(r["speedup"] >= 100 for r in results.values()),
     }
     print(json.dumps(out))
