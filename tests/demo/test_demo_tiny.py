@@ -35,6 +35,8 @@ def test_tiny_demo_end_to_end(tmp_path: Path, capsys):
         "citywalker finetune",
         "citywalker eval",
         "citywalker closed-loop",
+        "--encoder pixels",
+        "--planner-checkpoint",
     ):
         assert cmd in printed, cmd
 
@@ -62,6 +64,11 @@ def test_tiny_demo_end_to_end(tmp_path: Path, capsys):
         assert (out / "runs" / run / "last.ckpt").exists()
     metrics = json.loads((out / "eval" / "metrics.json").read_text())
     assert {"fine-tuned", "zero-shot", "constant velocity", "straight to target"} <= set(metrics["methods"])
+    # the field's baselines, trained on the same data, scored on goal images and (ViNT at this scale) driven
+    for fam in ("GNM", "ViNT", "NoMaD"):
+        assert {f"{fam} zero-shot", f"{fam} fine-tuned"} <= set(metrics["methods"]), fam
+    base = json.loads((out / "closed-loop-baselines" / "closed_loop.json").read_text())
+    assert {(r["planner"], r["gps_noise"]) for r in base["summary"]} == {("vint", 0.0), ("vint", 2.5)}
     assert list((out / "eval").glob("*.png"))
     cl = json.loads((out / "closed-loop" / "closed_loop.json").read_text())
     planners = {(r["planner"], r["gps_noise"]) for r in cl["summary"]}
@@ -76,6 +83,8 @@ def test_tiny_demo_end_to_end(tmp_path: Path, capsys):
         "Table 1",
         "Table 4",
         "Closed loop in the simulator",
+        "GNM, ViNT and NoMaD in closed loop",
+        "the field's baselines on goal images",
         "Rerun any stage alone",
     ):
         assert heading in report, heading

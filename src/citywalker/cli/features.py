@@ -17,13 +17,22 @@ def register(sub) -> None:
         sub,
         "features",
         help="encode every frame of a dataset once with a frozen encoder (feature cache for training)",
-        example="citywalker features data/walks --encoder efficientnet-lite0 --batch-size 16",
+        example="citywalker features data/walks --encoder efficientnet-lite0 --batch-size 16\n"
+        "  citywalker features data/walks --encoder pixels --set width=85 --set height=64  # GNM / ViNT images",
     )
     p.add_argument("dataset", help="dataset folder")
     p.add_argument("--encoder", default="efficientnet-lite0", help="registered encoder name (default: %(default)s)")
     p.add_argument("--weights", default=None, help="weights for encoders that take them (DINOv2: hub id or folder)")
     p.add_argument("--crop", type=int, nargs=2, metavar=("H", "W"), help="centre crop in source pixels")
     p.add_argument("--resize", type=int, nargs=2, metavar=("H", "W"), help="resize after the crop")
+    p.add_argument(
+        "--set",
+        dest="options",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="another option of the encoder's config, e.g. --set width=85 --set height=64 for `pixels` (repeatable)",
+    )
     p.add_argument("--batch-size", type=int, default=16, help="frames per encoder call (default: %(default)s)")
     p.add_argument("--engine", choices=["local", "ray"], default="local", help="one process, or one Ray task per clip")
     p.add_argument("--address", default=None, help="Ray cluster address (engine ray; default: start a local one)")
@@ -63,6 +72,17 @@ def _encoder_kwargs(args) -> dict:
         kw["crop"] = tuple(args.crop)
     if args.resize is not None:
         kw["resize"] = tuple(args.resize)
+    for item in args.options:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            from citywalker.config import ConfigError
+
+            raise ConfigError(f"--set wants KEY=VALUE, got {item!r}")
+        kw[key] = value
+    if args.options:  # command-line strings read as the YAML values they spell, checked by the encoder's config
+        from citywalker.models.encoders import ENCODERS
+
+        kw = ENCODERS.options_of(args.encoder, ENCODERS.make_config(args.encoder, kw, parse_strings=True))
     return kw
 
 

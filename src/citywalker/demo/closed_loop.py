@@ -41,11 +41,12 @@ def closed_loop_config(ctx: Context):
     )
 
 
-def _run_shard(item: tuple[Any, str, str]) -> str:
+def _run_shard(item: tuple[Any, dict[str, str], str]) -> str:
     from citywalker.deploy.closed_loop import run_closed_loop
 
-    cfg, checkpoint, out = item
-    run_closed_loop(cfg, checkpoint if "policy" in cfg.planners else None, out, progress=False)
+    cfg, ckpts, out = item
+    mine = {k: v for k, v in ckpts.items() if k in cfg.planners}
+    run_closed_loop(cfg, mine.pop("policy", None), out, progress=False, checkpoints=mine)
     return out
 
 
@@ -55,30 +56,34 @@ def shards(cfg, root: Path) -> list[tuple[Any, Path, float]]:
     for noise in cfg.gps_noise:
         for planner in cfg.planners:
             sub = replace(cfg, planners=(planner,), gps_noise=(noise,), plot_episodes=0)
-            cost = cfg.episodes * (POLICY_COST if planner == "policy" else 1.0)
+            cost = cfg.episodes * (1.0 if planner == "straight" else POLICY_COST)
             out.append((sub, root / "shards" / f"{planner}-gps{noise:g}", cost))
     return sorted(out, key=lambda s: -s[2])
 
 
-def run_trials(ctx: Context) -> dict[str, Any]:
-    """Run the shards, gather their episodes into `closed-loop/episodes.jsonl`, and let the benchmark write its
-    reports from them (it finds every episode done and only summarises)."""
+def run_sharded(ctx: Context, cfg, root: Path, checkpoints: dict[str, str]) -> list[dict[str, Any]]:
+    """Run `cfg`'s shards in `plan.workers` processes, gather their episodes into `root/episodes.jsonl`, and let
+    the benchmark write its reports from them (it finds every episode done and only summarises); its rows."""
     from citywalker.atomic import atomic_write_text
     from citywalker.deploy.closed_loop import run_closed_loop
 
-    cfg = closed_loop_config(ctx)
-    root = ctx.layout.closed_loop
-    ckpt = str(ctx.layout.checkpoint(FINE_TUNED))
     parts = shards(cfg, root)
-    map_items(
-        _run_shard, [(c, ckpt, str(p)) for c, p, _ in parts], ctx.plan.workers, "closed loop", "shard", ctx.progress
-    )
+    items = [(c, checkpoints, str(p)) for c, p, _ in parts]
+    map_items(_run_shard, items, ctx.plan.workers, "closed loop", "shard", ctx.progress)
     lines = [ln for _, p, _ in parts for ln in (p / "episodes.jsonl").read_text().splitlines() if ln.strip()]
     atomic_write_text(root / "episodes.jsonl", "".join(ln + "\n" for ln in lines))
-    rows = run_closed_loop(cfg, ckpt, root, progress=False)
+    named = dict(checkpoints)
+    return run_closed_loop(cfg, named.pop("policy", None), root, progress=False, checkpoints=named)
+
+
+def run_trials(ctx: Context) -> dict[str, Any]:
+    """The fine-tuned policy and the straight baseline (`run_sharded`)."""
+    cfg = closed_loop_config(ctx)
+    root = ctx.layout.closed_loop
+    rows = run_sharded(ctx, cfg, root, {"policy": str(ctx.layout.checkpoint(FINE_TUNED))})
     table = {f"{r['planner']}|{r['gps_noise']:g}|{r['group']}": r["success_rate"] for r in rows}
     return {
-        "episodes": len(lines),
+        "episodes": sum(r["episodes"] for r in rows if r["group"] == "all"),
         "success": table,
         "line": "success (all routes, GPS σ = "
         + ", ".join(
@@ -91,10 +96,19 @@ def run_trials(ctx: Context) -> dict[str, Any]:
 
 
 def closed_loop_commands(ctx: Context) -> list[list[str]]:
-    cfg = closed_loop_config(ctx)
-    cmd = argv(
+    return [
+        closed_loop_command(
+            closed_loop_config(ctx), ctx.layout.closed_loop, checkpoint=ctx.layout.checkpoint(FINE_TUNED)
+        )
+    ]
+
+
+def closed_loop_command(cfg, out: Path, **planners: Any) -> list[str]:
+    """The `citywalker closed-loop` command of `cfg` into `out`; `planners`: its planner flags (`checkpoint`,
+    `planners`, `planner_checkpoint`)."""
+    return argv(
         "citywalker closed-loop",
-        checkpoint=ctx.layout.checkpoint(FINE_TUNED),
+        **planners,
         episodes=cfg.episodes,
         scenarios=cfg.scenarios,
         gps_noise=cfg.gps_noise,
@@ -102,6 +116,5 @@ def closed_loop_commands(ctx: Context) -> list[list[str]]:
         max_time=cfg.robot.sim.timeout_s or None,
         cruise_speed=cfg.robot.cruise_speed_mps,
         plan_hz=cfg.plan_hz,
-        out=ctx.layout.closed_loop,
+        out=out,
     )
-    return [cmd]

@@ -10,11 +10,13 @@ from citywalker.demo.train import FINE_TUNED, ZERO_SHOT
 
 
 def evaluate_offline(ctx: Context) -> dict[str, Any]:
+    from citywalker.demo.baselines import offline_methods
     from citywalker.evaluation.report import write_report
     from citywalker.evaluation.run import evaluate
 
     lay = ctx.layout
     methods = [(FINE_TUNED, lay.checkpoint(FINE_TUNED)), (ZERO_SHOT, lay.checkpoint(ZERO_SHOT))]
+    methods += offline_methods(ctx)
     ev = evaluate(lay.expert_test, methods, split="test", progress=ctx.progress)
     paths = write_report(ev, lay.offline, plots=True, progress=ctx.progress)
     cells = ("Mean", "All", "Turn", "Crossing", "Detour", "Proximity", "Crowd", "Other")
@@ -42,14 +44,17 @@ def evaluate_offline(ctx: Context) -> dict[str, Any]:
 
 
 def offline_commands(ctx: Context) -> list[list[str]]:
+    from citywalker.demo.baselines import offline_methods
+
     lay = ctx.layout
+    others = [(ZERO_SHOT, lay.checkpoint(ZERO_SHOT)), *offline_methods(ctx)]
     cmd = argv(
         "citywalker eval",
         checkpoint=lay.checkpoint(FINE_TUNED),
         name=FINE_TUNED,
         data=lay.expert_test,
         split="test",
-        compare=f"{ZERO_SHOT}={lay.checkpoint(ZERO_SHOT)}",
+        compare=[f"{n}={p}" for n, p in others],
         out=lay.offline,
     )
     return [cmd]

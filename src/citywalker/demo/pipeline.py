@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from citywalker.demo import closed_loop, features, label, offline, record, report, train
+from citywalker.demo import baselines, closed_loop, features, label, offline, record, report, train
 from citywalker.demo.plan import DemoPlan, Layout, load_or_save_plan
 from citywalker.demo.runner import Context, Stage, run_stages
 
@@ -45,6 +45,17 @@ STAGES = [
         lambda ctx: [ctx.layout.run(train.FINE_TUNED)],
     ),
     Stage(
+        "baselines",
+        "train GNM, ViNT and NoMaD on the same data (zero-shot, fine-tuned)",
+        baselines.train_baselines,
+        baselines.train_commands,
+        lambda ctx: [
+            ctx.layout.run(baselines.run_name(f, p))
+            for f in ctx.plan.baselines.families
+            for p in (train.ZERO_SHOT, train.FINE_TUNED)
+        ],
+    ),
+    Stage(
         "evaluate",
         "offline benchmark (Table 1, Table 4)",
         offline.evaluate_offline,
@@ -57,6 +68,13 @@ STAGES = [
         closed_loop.run_trials,
         closed_loop.closed_loop_commands,
         lambda ctx: [ctx.layout.closed_loop],
+    ),
+    Stage(
+        "baselines-closed-loop",
+        "GNM, ViNT and NoMaD in closed loop on topological maps",
+        baselines.run_closed_loop_trials,
+        baselines.closed_loop_commands,
+        lambda ctx: [ctx.layout.closed_loop_baselines],
     ),
     Stage("report", "write the report", report.write_report, report.report_commands),
 ]

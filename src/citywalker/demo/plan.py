@@ -186,6 +186,44 @@ class ClosedLoopPlan:
 
 
 @dataclass
+class BaselinePlan:
+    """The field's baselines (GNM, ViNT, NoMaD) trained on the same data as CityWalker: pre-trained on the
+    pseudo-labelled videos (zero-shot), fine-tuned on the expert runs, scored offline on goal images and driven
+    in closed loop on a topological map of each route.
+
+    Their networks train from raw images (three EfficientNet-B0 / MobileNetV2 encoders per sample, ~50–200×
+    a CityWalker step on cached features on this CPU), so the CPU scales size them down: smaller frames, fewer
+    attention layers, a subsample of the windows, a few epochs, fewer closed-loop episodes than the policy. The
+    architectures and losses stay the reference's.
+
+    Attributes:
+        families: which to run (`gnm`, `vint`, `nomad`); () leaves the baselines out.
+        image_size: (width, height) of every family's frames (the reference: 85×64 GNM / ViNT, 96×96 NoMaD).
+        attention_layers: ViNT's and NoMaD's transformer layers (the reference's 4).
+        pretrain_epochs / finetune_epochs: epochs of each phase.
+        batch_size: samples per step.
+        stride: label steps between training windows (goals are drawn anew each epoch).
+        lr: peak learning rate of both phases.
+        closed_loop_families: the families driven in closed loop (each plan compares the frames with up to 9
+            map nodes).
+        closed_loop_episodes: episodes per scenario and GPS level of each of them.
+        closed_loop_plan_hz: their re-plan rate.
+    """
+
+    families: tuple[str, ...] = ("gnm", "vint", "nomad")
+    image_size: tuple[int, int] = (64, 48)
+    attention_layers: int = 2
+    pretrain_epochs: int = 2
+    finetune_epochs: int = 2
+    batch_size: int = 16
+    stride: int = 8
+    lr: float = 3e-4
+    closed_loop_families: tuple[str, ...] = ("gnm", "vint", "nomad")
+    closed_loop_episodes: int = 1
+    closed_loop_plan_hz: float = 1.0
+
+
+@dataclass
 class DemoPlan:
     """Every size of one demo run (see the module docstring)."""
 
@@ -195,6 +233,7 @@ class DemoPlan:
     expert: ExpertPlan = field(default_factory=ExpertPlan)
     train: TrainPlan = field(default_factory=TrainPlan)
     closed_loop: ClosedLoopPlan = field(default_factory=ClosedLoopPlan)
+    baselines: BaselinePlan = field(default_factory=BaselinePlan)
     workers: int = 2
     """processes for the parallel stages (recording, labeling, encoding, closed loop)"""
     engine: Literal["local", "ray"] = "local"
@@ -210,6 +249,13 @@ class DemoPlan:
             raise ConfigError("expert.train_clips and expert.test_clips must be ≥ 1")
         if self.workers < 1:
             raise ConfigError("workers must be ≥ 1")
+        bad = [
+            f
+            for f in (*self.baselines.families, *self.baselines.closed_loop_families)
+            if f not in ("gnm", "vint", "nomad")
+        ]
+        if bad or not set(self.baselines.closed_loop_families) <= set(self.baselines.families):
+            raise ConfigError(f"baselines: families are gnm, vint, nomad, and closed-loop ones among them; got {bad}")
 
 
 def preset(scale: str) -> DemoPlan:
@@ -223,6 +269,14 @@ def preset(scale: str) -> DemoPlan:
             expert=ExpertPlan(train_clips=4, val_clips=0, test_clips=2),
             train=TrainPlan(width=64, depth=2, heads=4, ff_dim=128, pretrain_epochs=3, finetune_epochs=3),
             closed_loop=ClosedLoopPlan(scenarios=("forward", "left", "right"), episodes=1, gps_sigma_m=(0.0, 2.5)),
+            baselines=BaselinePlan(
+                image_size=(32, 32),
+                attention_layers=1,
+                pretrain_epochs=1,
+                finetune_epochs=1,
+                stride=20,
+                closed_loop_families=("vint",),
+            ),
         )
     if scale == "small":
         return DemoPlan(scale=scale)
@@ -233,6 +287,7 @@ def preset(scale: str) -> DemoPlan:
             expert=ExpertPlan(train_clips=48, val_clips=4, test_clips=16),
             train=TrainPlan(width=256, depth=6, heads=8, ff_dim=1024, pretrain_epochs=20, finetune_epochs=20),
             closed_loop=ClosedLoopPlan(episodes=6),
+            baselines=BaselinePlan(image_size=(85, 64), attention_layers=4, stride=4, closed_loop_episodes=2),
         )
     return DemoPlan(
         scale=scale,
@@ -250,6 +305,17 @@ def preset(scale: str) -> DemoPlan:
             batch_size=32,
         ),
         closed_loop=ClosedLoopPlan(episodes=20, gps_sigma_m=(0.0, 2.5, 5.0)),
+        baselines=BaselinePlan(
+            image_size=(85, 64),
+            attention_layers=4,
+            pretrain_epochs=10,
+            finetune_epochs=10,
+            batch_size=64,
+            stride=1,
+            lr=5e-4,
+            closed_loop_episodes=20,
+            closed_loop_plan_hz=4.0,
+        ),
         workers=8,
         threads=0,
     )
@@ -319,6 +385,11 @@ class Layout:
 
     def checkpoint(self, name: str) -> Path:
         return self.runs / name / "last.ckpt"
+
+    @property
+    def closed_loop_baselines(self) -> Path:
+        """The baselines' closed-loop trials (their own episode count)."""
+        return self.root / "closed-loop-baselines"
 
     @property
     def offline(self) -> Path:

@@ -121,8 +121,10 @@ def findings(ctx: Context) -> list[str]:
     def mean(name: str, attr: str = "maoe") -> float | None:
         return off.get(name, {}).get("Mean", {}).get(attr)
 
+    from citywalker.evaluation.baselines import BASELINES
+
     ft, zs = mean("fine-tuned"), mean("zero-shot")
-    floors = {n: mean(n) for n in off if n not in ("fine-tuned", "zero-shot")}
+    floors = {n: mean(n) for n in off if n in BASELINES}
     best_floor = min((v for v in floors.values() if v is not None), default=None)
     floor_txt = ", ".join(f"{n} {_fmt(v, 1, '°')}" for n, v in floors.items())
     beats = ft is not None and best_floor is not None and ft < best_floor
@@ -137,6 +139,16 @@ def findings(ctx: Context) -> list[str]:
             else "."
         )
     )
+    field = [n for n in off if n not in BASELINES and n not in ("fine-tuned", "zero-shot")]
+    if field and ft is not None:
+        vals = {n: mean(n) for n in field}
+        beaten = [n for n, v in vals.items() if v is not None and ft < v]
+        out.append(
+            "- Offline, the field's baselines on goal images (scenario-mean MAOE): "
+            + ", ".join(f"{n} {_fmt(v, 1, '°')}" for n, v in vals.items())
+            + f". CityWalker fine-tuned ({_fmt(ft, 1, '°')}) "
+            + ("beats every one." if len(beaten) == len(vals) else f"beats {', '.join(beaten) or 'none'} of them.")
+        )
     cl = json.loads((ctx.layout.closed_loop / "closed_loop.json").read_text())["summary"]
     levels = sorted({r["gps_noise"] for r in cl})
     groups = [(f"GPS σ = {g:g} m", [g]) for g in levels]
@@ -146,6 +158,32 @@ def findings(ctx: Context) -> list[str]:
         line = _closed_loop_finding(cl, label, gs)
         if line:
             out.append(line)
+    out += _baselines_closed_loop_findings(ctx, cl)
+    return out
+
+
+def _baselines_closed_loop_findings(ctx: Context, policy_rows: list[dict[str, Any]]) -> list[str]:
+    """Success over all routes of each baseline beside the policy's, per GPS level (their own episodes: fewer
+    per scenario, the same seeded routes first)."""
+    import json
+
+    path = ctx.layout.closed_loop_baselines / "closed_loop.json"
+    if not path.exists():
+        return []
+    rows = json.loads(path.read_text())["summary"]
+    out = []
+    for g in sorted({r["gps_noise"] for r in rows}):
+        mine = [r for r in rows if r["gps_noise"] == g and r["group"] == "all"]
+        pol = next(
+            (r for r in policy_rows if r["planner"] == "policy" and r["gps_noise"] == g and r["group"] == "all"), None
+        )
+        parts = [f"{r['planner']} {100 * r['success_rate']:.0f} % ({r['episodes']} routes)" for r in mine]
+        if pol is not None:
+            parts.append(f"the policy {100 * pol['success_rate']:.0f} % ({pol['episodes']} routes)")
+        out.append(
+            f"- Closed loop, GPS σ = {g:g} m, the baselines on topological maps (success, all routes): "
+            f"{'; '.join(parts)}."
+        )
     return out
 
 
@@ -232,6 +270,7 @@ def write_report(ctx: Context) -> dict[str, Any]:
         "",
         f"![closed loop]({os.path.relpath(lay.closed_loop / 'closed_loop.png', lay.root)})",
         "",
+        *_baselines_closed_loop_section(ctx),
         "## Rerun any stage alone",
         "",
         "```bash",
@@ -244,6 +283,18 @@ def write_report(ctx: Context) -> dict[str, Any]:
     lines.append("```")
     atomic_write_text(lay.report, "\n".join(lines).rstrip() + "\n")
     return {"report": str(lay.report), "line": str(lay.report)}
+
+
+def _baselines_closed_loop_section(ctx: Context) -> list[str]:
+    md = ctx.layout.closed_loop_baselines / "closed_loop.md"
+    if not md.exists():
+        return []
+    return [
+        "### GNM, ViNT and NoMaD in closed loop (topological maps of goal images, recorded along each route)",
+        "",
+        *embed(md, ctx.layout.root, "Closed loop"),
+        "",
+    ]
 
 
 def report_commands(ctx: Context) -> list[list[str]]:
