@@ -17,14 +17,14 @@ from __future__ import annotations
 from pathlib import Path
 
 import torch
-from torch import nn
 
 from citywalker.models.checkpoint import CheckpointError, PolicyConfig, build_model, read_checkpoint, tensor_digest
 from citywalker.models.citywalker import CityWalkerModel
 from citywalker.models.encoders.base import FrameEncoder
+from citywalker.models.frozen import FrozenPolicy
 
 
-class Policy(nn.Module):
+class Policy(FrozenPolicy):
     """Encoder + network, in eval mode, no gradients.
 
     Attributes:
@@ -35,33 +35,18 @@ class Policy(nn.Module):
     """
 
     def __init__(self, model: CityWalkerModel, encoder: FrameEncoder, config: PolicyConfig):
-        super().__init__()
+        super().__init__(config)
         if encoder.dim != model.encoder_dim:
             raise ValueError(
                 f"encoder {encoder.name} gives {encoder.dim}-d features, the model takes {model.encoder_dim}"
             )
         self.model = model.eval()
         self.encoder = encoder.eval()
-        self.config = config
-        for p in self.parameters():
-            p.requires_grad_(False)
-
-    @property
-    def spec(self):
-        """The checkpoint's `citywalker.spec.PolicySpec`: label rate, context, horizon, target range, units."""
-        return self.config.spec
+        self.freeze()
 
     @property
     def encoder_key(self) -> str:
         return self.config.encoder_key
-
-    @property
-    def device(self) -> torch.device:
-        return next(self.model.parameters()).device
-
-    def train(self, mode: bool = True) -> Policy:
-        """A policy stays in eval mode (dropout off); train the `CityWalkerModel` instead."""
-        return super().train(False)
 
     @torch.no_grad()
     def encode(self, frames: torch.Tensor) -> torch.Tensor:

@@ -167,18 +167,20 @@ class CityWalkDataModule(L.LightningDataModule):
         parts = []
         for root in self.config.datasets:
             ds = Dataset(root)
-            if not ds.records(status="ok", split=split):
-                continue
-            if stored:
-                path, _ = write_eval_set(ds, split, self.config.eval_seed, self.config.samples)
-                parts.append(self._make(ds, EvalSet.load(path)))
-            else:
-                index = SampleIndex.build(ds, split, self.config.samples)
-                if len(index):
-                    parts.append(self._make(ds, index))
+            part = self._part(ds, split, stored) if ds.records(status="ok", split=split) else None
+            if part is not None:
+                parts.append(part)
         out = None if not parts else parts[0] if len(parts) == 1 else ConcatDataset(parts)
         self._sets[split] = out
         return out
+
+    def _part(self, ds: Dataset, split: str, stored: bool) -> TorchDataset | None:
+        """One dataset's samples of a split (None when it has none): its stored eval set, or windows drawn anew."""
+        if stored:
+            path, _ = write_eval_set(ds, split, self.config.eval_seed, self.config.samples)
+            return self._make(ds, EvalSet.load(path))
+        index = SampleIndex.build(ds, split, self.config.samples)
+        return self._make(ds, index) if len(index) else None
 
     def policy_spec(self) -> PolicySpec:
         """The run's `PolicySpec` from what the training split serves: the label rate (every dataset's must agree),

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 from typing import Any
 
-import lightning as L
 import numpy as np
 import torch
 from torch.utils.data import Dataset as TorchDataset
@@ -31,7 +30,7 @@ from citywalker.models.checkpoint import META_KEY, PolicyConfig, policy_meta
 from citywalker.models.encoders.pixels import as_images
 from citywalker.spec import PolicySpec
 from citywalker.training.data import CityWalkDataModule, DataConfig, _Features
-from citywalker.training.module import OptimConfig, lr_schedule
+from citywalker.training.module import OptimConfig, PolicyLightning
 from citywalker.training.sampling import mix_seed
 
 
@@ -95,22 +94,12 @@ class GoalImageDataModule(CityWalkDataModule):
             target_steps=(2, max(2, self.goal.distance_steps[1])),
         )
 
-    def split_dataset(self, split: str, stored: bool) -> TorchDataset | None:
-        if split in self._sets:
-            return self._sets[split]
-        from torch.utils.data import ConcatDataset
-
-        parts = []
-        for root in self.config.datasets:
-            ds = Dataset(root)
-            if ds.records(status="ok", split=split):
-                index = SampleIndex.build(ds, split, self._index_config())
-                if len(index):
-                    seed = self.config.eval_seed if stored else None
-                    parts.append(GoalSampleDataset(ds, index, self.family, self.goal, self.config.inputs, seed))
-        out = None if not parts else parts[0] if len(parts) == 1 else ConcatDataset(parts)
-        self._sets[split] = out
-        return out
+    def _part(self, ds: Dataset, split: str, stored: bool) -> TorchDataset | None:
+        index = SampleIndex.build(ds, split, self._index_config())
+        if not len(index):
+            return None
+        seed = self.config.eval_seed if stored else None
+        return GoalSampleDataset(ds, index, self.family, self.goal, self.config.inputs, seed)
 
     def policy_spec(self) -> PolicySpec:
         """The family's spec at the data's label rate, with its goal ranges and the data's step lengths."""
@@ -120,7 +109,7 @@ class GoalImageDataModule(CityWalkDataModule):
         )
 
 
-class GoalImageLightning(L.LightningModule):
+class GoalImageLightning(PolicyLightning):
     """Trains a GNM / ViNT / NoMaD network (`model`, the reference's names) with its family's loss."""
 
     def __init__(
@@ -137,36 +126,26 @@ class GoalImageLightning(L.LightningModule):
         self.optim_cfg = optim or OptimConfig()
         self.seed, self.training_config = seed, training_config
 
-    def _step(self, batch: dict[str, torch.Tensor], stage: str) -> torch.Tensor:
+    def _step(self, batch: dict[str, torch.Tensor], stage: str) -> dict[str, torch.Tensor]:
         hw = self.family.image_hw
         inputs = dict(batch, obs=stack_frames(batch["obs"], hw), goal=stack_frames(batch["goal"][:, None], hw))
-        terms = self.family.loss(self.model, inputs)
+        terms = {"total" if k == "loss" else k: v for k, v in self.family.loss(self.model, inputs).items()}
         on_step = stage == "train"
         for k, v in terms.items():
-            name = "total" if k == "loss" else k
             self.log(
-                f"{stage}/{name}",
+                f"{stage}/{k}",
                 v,
                 on_step=on_step,
                 on_epoch=True,
-                prog_bar=k == "loss",
+                prog_bar=k == "total",
                 batch_size=batch["obs"].shape[0],
                 sync_dist=not on_step,
             )
-        return terms["loss"]
-
-    def on_train_batch_start(self, batch: Any, batch_idx: int) -> None:
-        torch.manual_seed(mix_seed(self.seed, 3, self.global_step, self.global_rank))
-
-    def training_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
-        return self._step(batch, "train")
+        return terms
 
     def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> None:
         torch.manual_seed(mix_seed(self.seed, 4, batch_idx))  # the same diffusion noise and goal masks every epoch
         self._step(batch, "val")
-
-    def configure_optimizers(self):
-        return lr_schedule(self, self.model.parameters(), self.optim_cfg)
 
     def policy_config(self) -> PolicyConfig:
         from citywalker.config import git_revision, to_dict

@@ -85,7 +85,28 @@ def total_steps(t: L.Trainer) -> int:
     return min(steps, t.max_steps) if t.max_steps and t.max_steps > 0 else steps
 
 
-class CityWalkerLightning(L.LightningModule):
+class PolicyLightning(L.LightningModule):
+    """What every policy family's LightningModule shares: `model` trained by AdamW with `optim_cfg`'s schedule,
+    dropout reseeded from (seed, step, rank) before each step (so a resumed run draws the same masks), and
+    `_step(batch, stage)` → its loss terms, `total` the one optimised."""
+
+    def _step(self, batch: dict[str, torch.Tensor], stage: str) -> dict[str, torch.Tensor]:
+        raise NotImplementedError
+
+    def on_train_batch_start(self, batch: Any, batch_idx: int) -> None:
+        torch.manual_seed(mix_seed(self.seed, 3, self.global_step, self.global_rank))
+
+    def training_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
+        return self._step(batch, "train")["total"]
+
+    def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> None:
+        self._step(batch, "val")
+
+    def configure_optimizers(self):
+        return lr_schedule(self, self.model.parameters(), self.optim_cfg)
+
+
+class CityWalkerLightning(PolicyLightning):
     """Trains `CityWalkerModel`; see the module docstring for the batch contract."""
 
     def __init__(
@@ -153,19 +174,6 @@ class CityWalkerLightning(L.LightningModule):
             err = (out.waypoints - batch["waypoints"].float()).norm(dim=-1).mean()
             self.log(f"{stage}/l2", err, on_epoch=True, batch_size=bsz, sync_dist=True)
         return terms
-
-    def on_train_batch_start(self, batch: Any, batch_idx: int) -> None:
-        # dropout masks depend on (seed, step, rank) only, so a resumed run draws the same ones
-        torch.manual_seed(mix_seed(self.seed, 3, self.global_step, self.global_rank))
-
-    def training_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
-        return self._step(batch, "train")["total"]
-
-    def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> None:
-        self._step(batch, "val")
-
-    def configure_optimizers(self):
-        return lr_schedule(self, self.model.parameters(), self.optim_cfg)
 
     def policy_config(self) -> PolicyConfig:
         from citywalker.config import git_revision

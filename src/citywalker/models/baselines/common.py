@@ -66,6 +66,33 @@ def groupnorm_for_batchnorm(root: nn.Module, features_per_group: int = 16) -> nn
     return root
 
 
+class DistanceActionNetwork(nn.Module):
+    """What GNM and ViNT share (the reference's `BaseModel`): context size, trajectory length and angle learning,
+    the input check, and the two linear heads over a 32-wide representation, `dist_predictor` (temporal distance)
+    and `action_predictor` (`action_outputs`)."""
+
+    def __init__(self, cfg, name: str):
+        super().__init__()
+        self.cfg, self.name = cfg, name
+        self.context_size, self.len_trajectory_pred = cfg.context_size, cfg.len_traj_pred
+        self.learn_angle = cfg.learn_angle
+
+    def add_heads(self, width: int = 32) -> None:
+        """Registers the heads last, as the reference does."""
+        self.dist_predictor = nn.Sequential(nn.Linear(width, 1))
+        params = 4 if self.learn_angle else 2
+        self.action_predictor = nn.Sequential(nn.Linear(width, self.len_trajectory_pred * params))
+
+    def check(self, obs_img: torch.Tensor, goal_img: torch.Tensor) -> None:
+        check_images(obs_img, self.context_size + 1, f"{self.name} obs_img")
+        check_images(goal_img, 1, f"{self.name} goal_img")
+
+    def heads(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(B, width) → dist (B, 1), action (B, len, 4 or 2)."""
+        raw = self.action_predictor(z)
+        return self.dist_predictor(z), action_outputs(raw, self.len_trajectory_pred, self.learn_angle)
+
+
 def check_images(x: torch.Tensor, frames: int, what: str) -> None:
     """Refuse an input that is not (B, 3·frames, H, W)."""
     if x.ndim != 4 or x.shape[1] != 3 * frames:

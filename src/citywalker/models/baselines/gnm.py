@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from citywalker.models.baselines.common import action_outputs, check_images
+from citywalker.models.baselines.common import DistanceActionNetwork
 from citywalker.models.baselines.mobilenet import MobileNetFeatures
 
 
@@ -47,18 +47,11 @@ class GNMConfig:
             raise ValueError(f"GNM needs context_size ≥ 0, len_traj_pred ≥ 1, images ≥ 32 px, got {self}")
 
 
-class GNM(nn.Module):
+class GNM(DistanceActionNetwork):
     """See the module docstring."""
 
     def __init__(self, cfg: GNMConfig):
-        super().__init__()
-        self.cfg = cfg
-        self.context_size, self.len_trajectory_pred, self.learn_angle = (
-            cfg.context_size,
-            cfg.len_traj_pred,
-            cfg.learn_angle,
-        )
-        params = 4 if cfg.learn_angle else 2
+        super().__init__(cfg, "GNM")
         self.obs_mobilenet = MobileNetFeatures(cfg.context_size + 1)
         self.compress_observation = nn.Sequential(
             nn.Linear(MobileNetFeatures.last_channel, cfg.obs_encoding_size), nn.ReLU()
@@ -73,15 +66,10 @@ class GNM(nn.Module):
         self.linear_layers = nn.Sequential(
             nn.Linear(cfg.goal_encoding_size + cfg.obs_encoding_size, 256), nn.ReLU(), nn.Linear(256, 32), nn.ReLU()
         )
-        self.dist_predictor = nn.Sequential(nn.Linear(32, 1))
-        self.action_predictor = nn.Sequential(nn.Linear(32, cfg.len_traj_pred * params))
+        self.add_heads(32)
 
     def forward(self, obs_img: torch.Tensor, goal_img: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        check_images(obs_img, self.context_size + 1, "GNM obs_img")
-        check_images(goal_img, 1, "GNM goal_img")
+        self.check(obs_img, goal_img)
         obs = self.compress_observation(self.obs_mobilenet(obs_img).mean(dim=(2, 3)))
         goal = self.compress_goal(self.goal_mobilenet(torch.cat([obs_img, goal_img], dim=1)).mean(dim=(2, 3)))
-        z = self.linear_layers(torch.cat([obs, goal], dim=1))
-        return self.dist_predictor(z), action_outputs(
-            self.action_predictor(z), self.len_trajectory_pred, self.learn_angle
-        )
+        return self.heads(self.linear_layers(torch.cat([obs, goal], dim=1)))

@@ -21,6 +21,7 @@ from torch import nn
 from citywalker.geometry import robot_to_agent
 from citywalker.models.baselines.families import GoalImageFamily
 from citywalker.models.encoders.preprocess import IMAGENET_MEAN, IMAGENET_STD, normalize, resize
+from citywalker.models.frozen import FrozenPolicy
 
 
 def stack_frames(frames: torch.Tensor, hw: tuple[int, int]) -> torch.Tensor:
@@ -34,7 +35,7 @@ def stack_frames(frames: torch.Tensor, hw: tuple[int, int]) -> torch.Tensor:
     return x.reshape(b, t * 3, *x.shape[-2:])
 
 
-class GoalImagePolicy(nn.Module):
+class GoalImagePolicy(FrozenPolicy):
     """Network + family + checkpoint config, in eval mode, no gradients.
 
     Attributes:
@@ -44,25 +45,10 @@ class GoalImagePolicy(nn.Module):
     """
 
     def __init__(self, network: nn.Module, family: GoalImageFamily, config):
-        super().__init__()
+        super().__init__(config)
         self.network = network.eval()
         self.family = family
-        self.config = config
-        for p in self.parameters():
-            p.requires_grad_(False)
-
-    @property
-    def spec(self):
-        """The checkpoint's `PolicySpec` (goal = image; context, horizon, label rate)."""
-        return self.config.spec
-
-    @property
-    def device(self) -> torch.device:
-        return next(self.network.parameters()).device
-
-    def train(self, mode: bool = True) -> GoalImagePolicy:
-        """A policy stays in eval mode."""
-        return super().train(False)
+        self.freeze()
 
     def preprocess(self, frames: torch.Tensor) -> torch.Tensor:
         """(B, T, 3, H, W) RGB in [0, 1] → (B, 3·T, h, w): `stack_frames` at the family's size."""

@@ -21,7 +21,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from citywalker.models.baselines.common import action_outputs, check_images, efficientnet, pooled_features
+from citywalker.models.baselines.common import DistanceActionNetwork, efficientnet, pooled_features
 from citywalker.models.citywalker import PositionalEncoding
 
 
@@ -103,17 +103,11 @@ class ViNTConfig:
             raise ValueError("obs_encoding_size must be a multiple of mha_num_attention_heads")
 
 
-class ViNT(nn.Module):
+class ViNT(DistanceActionNetwork):
     """See the module docstring."""
 
     def __init__(self, cfg: ViNTConfig):
-        super().__init__()
-        self.cfg = cfg
-        self.context_size, self.len_trajectory_pred, self.learn_angle = (
-            cfg.context_size,
-            cfg.len_traj_pred,
-            cfg.learn_angle,
-        )
+        super().__init__(cfg, "ViNT")
         self.late_fusion = cfg.late_fusion
         self.obs_encoding_size = self.goal_encoding_size = cfg.obs_encoding_size
         self.obs_encoder = efficientnet(cfg.obs_encoder, 3)
@@ -128,23 +122,17 @@ class ViNT(nn.Module):
             cfg.mha_num_attention_layers,
             cfg.mha_ff_dim_factor,
         )
-        params = 4 if cfg.learn_angle else 2
-        self.dist_predictor = nn.Sequential(nn.Linear(32, 1))
-        self.action_predictor = nn.Sequential(nn.Linear(32, cfg.len_traj_pred * params))
+        self.add_heads(32)
 
     def forward(self, obs_img: torch.Tensor, goal_img: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         c = self.context_size
-        check_images(obs_img, c + 1, "ViNT obs_img")
-        check_images(goal_img, 1, "ViNT goal_img")
+        self.check(obs_img, goal_img)
         goal_in = goal_img if self.late_fusion else torch.cat([obs_img[:, 3 * c :], goal_img], dim=1)
         goal = self.compress_goal_enc(pooled_features(self.goal_encoder, goal_in)).unsqueeze(1)
         frames = torch.cat(torch.split(obs_img, 3, dim=1), dim=0)  # (context+1)·B frames, frame-major
         obs = self.compress_obs_enc(pooled_features(self.obs_encoder, frames))
         obs = obs.reshape(c + 1, -1, self.obs_encoding_size).transpose(0, 1)
-        z = self.decoder(torch.cat([obs, goal], dim=1))
-        return self.dist_predictor(z), action_outputs(
-            self.action_predictor(z), self.len_trajectory_pred, self.learn_angle
-        )
+        return self.heads(self.decoder(torch.cat([obs, goal], dim=1)))
 
 
 def _compress(features: int, width: int) -> nn.Module:
