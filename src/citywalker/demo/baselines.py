@@ -130,6 +130,8 @@ def closed_loop_config(ctx: Context):
     b = ctx.plan.baselines
     cfg = policy_config(ctx)
     episodes = b.closed_loop_episodes * len(cfg.scenarios)
+    if b.closed_loop_max_time_s:
+        cfg = replace(cfg, robot=replace(cfg.robot, sim=replace(cfg.robot.sim, timeout_s=b.closed_loop_max_time_s)))
     return replace(cfg, planners=tuple(b.closed_loop_families), episodes=episodes, plan_hz=b.closed_loop_plan_hz)
 
 

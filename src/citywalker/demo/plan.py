@@ -208,6 +208,7 @@ class BaselinePlan:
             map nodes).
         closed_loop_episodes: episodes per scenario and GPS level of each of them.
         closed_loop_plan_hz: their re-plan rate.
+        closed_loop_max_time_s: seconds per episode of theirs (0 = the policy's: `closed_loop.max_time_s`).
     """
 
     families: tuple[str, ...] = ("gnm", "vint", "nomad")
@@ -221,6 +222,7 @@ class BaselinePlan:
     closed_loop_families: tuple[str, ...] = ("gnm", "vint", "nomad")
     closed_loop_episodes: int = 1
     closed_loop_plan_hz: float = 1.0
+    closed_loop_max_time_s: float = 0.0
 
 
 @dataclass
@@ -276,6 +278,7 @@ def preset(scale: str) -> DemoPlan:
                 finetune_epochs=1,
                 stride=20,
                 closed_loop_families=("vint",),
+                closed_loop_max_time_s=30.0,
             ),
         )
     if scale == "small":
