@@ -42,12 +42,15 @@ def _reads_and_writes(p: argparse.ArgumentParser, func) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from citywalker.models.baselines.released import import_released
-    from citywalker.models.baselines.safe_pickle import load_inert
+    from citywalker.models.baselines.safe_pickle import NotATorchFileError, load_inert
     from citywalker.models.import_official import import_official
 
     clock = Stopwatch()
-    raw = load_inert(args.checkpoint)  # runs nothing: refuses hostile pickles before either importer reads them
-    if not (isinstance(raw, dict) and isinstance(raw.get("state_dict"), dict)):
+    try:  # runs nothing: refuses hostile pickles before either importer reads them
+        raw = load_inert(args.checkpoint)
+    except NotATorchFileError:
+        raw = None  # not a torch.save zip archive: the CityWalker importer's own reader says what it is
+    if raw is not None and not (isinstance(raw, dict) and isinstance(raw.get("state_dict"), dict)):
         rel = import_released(args.checkpoint, args.out, label_rate_hz=args.label_rate or 4.0)
         print(f"{rel.family}: {rel.tensors} tensors ({rel.layout}) → {rel.options}")
         for note in rel.notes:
