@@ -18,15 +18,15 @@ from __future__ import annotations
 from pathlib import Path
 
 import torch
-from torch import nn
 
 from citywalker.models.checkpoint import CheckpointError, PolicyConfig, build_model, read_checkpoint, tensor_digest
 from citywalker.models.citywalker import CityWalkerModel
 from citywalker.models.encoders.base import FrameEncoder
+from citywalker.models.frozen import FrozenPolicy
 from citywalker.models.policy_api import Predicts
 
 
-class Policy(Predicts, nn.Module):
+class Policy(Predicts, FrozenPolicy):
     """Encoder + network, in eval mode, no gradients.
 
     Attributes:
@@ -37,33 +37,18 @@ class Policy(Predicts, nn.Module):
     """
 
     def __init__(self, model: CityWalkerModel, encoder: FrameEncoder, config: PolicyConfig):
-        super().__init__()
+        super().__init__(config)
         if encoder.dim != model.encoder_dim:
             raise ValueError(
                 f"encoder {encoder.name} gives {encoder.dim}-d features, the model takes {model.encoder_dim}"
             )
         self.model = model.eval()
         self.encoder = encoder.eval()
-        self.config = config
-        for p in self.parameters():
-            p.requires_grad_(False)
-
-    @property
-    def spec(self):
-        """The checkpoint's `citywalker.spec.PolicySpec`: label rate, context, horizon, target range, units."""
-        return self.config.spec
+        self.freeze()
 
     @property
     def encoder_key(self) -> str:
         return self.config.encoder_key
-
-    @property
-    def device(self) -> torch.device:
-        return next(self.model.parameters()).device
-
-    def train(self, mode: bool = True) -> Policy:
-        """A policy stays in eval mode (dropout off); train the `CityWalkerModel` instead."""
-        return super().train(False)
 
     @torch.no_grad()
     def predict_features(self, obs_features: torch.Tensor, coords: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -71,6 +56,25 @@ class Policy(Predicts, nn.Module):
         dev = self.device
         out = self.model(obs_features.to(dev, torch.float32), coords.to(dev, torch.float32))
         return out.waypoints, out.arrival_logits
+
+
+def _load_goal_image_policy(ckpt, path):
+    from citywalker.errors import CitywalkerError
+    from citywalker.models.baselines.policy import GoalImagePolicy
+    from citywalker.models.families import goal_image_family
+
+    try:
+        family = goal_image_family(ckpt.config.family, ckpt.config.network)
+    except (CitywalkerError, ValueError, TypeError) as e:
+        raise CheckpointError(f"{path}: family {ckpt.config.family!r} with {ckpt.config.network}: {e}") from None
+    network = family.build_network()
+    try:
+        network.load_state_dict(ckpt.model_state, strict=True)
+    except RuntimeError as e:
+        raise CheckpointError(
+            f"{path}: weights do not fit the stored {family.name} config: {str(e).splitlines()[0]}"
+        ) from None
+    return GoalImagePolicy(network, family, ckpt.config)
 
 
 def _build_encoder(enc_cfg, state: dict[str, torch.Tensor] | None, path) -> FrameEncoder:
@@ -97,12 +101,13 @@ def _build_encoder(enc_cfg, state: dict[str, torch.Tensor] | None, path) -> Fram
     return encoder
 
 
-def load_policy(path: str | Path, device: str | torch.device = "cpu") -> Policy:
+def load_policy(path: str | Path, device: str | torch.device = "cpu"):
     """Load a policy checkpoint (from `citywalker train`, `save_policy` or `citywalker import-checkpoint`), or an
     ONNX export folder (`citywalker export`; run by ONNX Runtime on the CPU, `device` must be `cpu`).
 
-    The encoder is rebuilt from the stored name and options (and stored weights, when the checkpoint carries
-    them) and must have the key the model was trained with; otherwise a `CheckpointError` says what differs.
+    CityWalker: a `Policy`; the encoder is rebuilt from the stored name and options (and stored weights, when the
+    checkpoint carries them) and must have the key the model was trained with; otherwise a `CheckpointError` says
+    what differs. GNM / ViNT / NoMaD (`PolicyConfig.family`): a `GoalImagePolicy` around the reference network.
     """
     if Path(path).is_dir():
         from citywalker.models.onnx_policy import load_onnx_policy
@@ -111,6 +116,8 @@ def load_policy(path: str | Path, device: str | torch.device = "cpu") -> Policy:
             raise CheckpointError(f"{path}: an ONNX export runs on the CPU here, not on {device}")
         return load_onnx_policy(path)
     ckpt = read_checkpoint(path)
+    if ckpt.config.family != "citywalker":
+        return _load_goal_image_policy(ckpt, path).to(device)
     model = build_model(ckpt, source=str(path))
     enc_cfg = ckpt.config.encoder
     weights = str(enc_cfg.options.get("weights", ""))

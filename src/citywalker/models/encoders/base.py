@@ -72,7 +72,9 @@ class _Encode(nn.Module):
 
 
 ENCODERS: Registry[FrameEncoder] = Registry(
-    "encoder", "citywalker.encoders", [f"citywalker.models.encoders.{m}" for m in ("tiny", "efficientnet", "dinov2")]
+    "encoder",
+    "citywalker.encoders",
+    [f"citywalker.models.encoders.{m}" for m in ("tiny", "efficientnet", "dinov2", "pixels")],
 )
 
 
