@@ -122,3 +122,17 @@ def test_export_errors_name_the_folder(tmp_path, capsys):
     )
     with pytest.raises(ExportError, match="re-export with --frame"):
         citywalker.load_policy(str(out)).predict(torch.rand(1, 5, 3, 100, 120), torch.zeros(1, 6, 2))
+
+
+def test_export_refuses_a_goal_image_family(tmp_path, capsys):
+    from citywalker.models.baselines.families import GNMFamily
+    from citywalker.models.baselines.gnm import GNMConfig
+    from citywalker.models.checkpoint import save_family_policy
+    from citywalker.config import ConfigError, to_dict
+
+    fam = GNMFamily(GNMConfig())
+    ckpt = tmp_path / "gnm.ckpt"
+    save_family_policy(ckpt, "gnm", fam.build_network(), to_dict(fam.cfg), spec=fam.spec())
+    assert main(["export", str(ckpt), "--out", str(tmp_path / "gnm")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert str(ckpt) in err and "'gnm'" in err and len(err.splitlines()) == 1

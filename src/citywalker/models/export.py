@@ -143,6 +143,8 @@ def export_onnx(
     _check_out(out)
     policy = load_policy(checkpoint)
     cfg: PolicyConfig = policy.config
+    if cfg.family != "citywalker":
+        raise ExportError(f"{checkpoint}: ONNX export covers CityWalker policies, not {cfg.family!r}")
     try:
         prep = policy.encoder.preprocessing()
     except NotImplementedError as e:
