@@ -98,7 +98,7 @@ def test_the_blocks_left_out_still_name_real_commands(script):
     """What the test cannot run (a phone, a robot) at least names a command and options that exist."""
     from citywalker.cli import build_parser
 
-    for line in script.splitlines():
+    for line in script.replace("\\\n", " ").splitlines():  # a command wrapped with "\" is one line
         line = line.split("#")[0].strip()
         if line.startswith("citywalker "):
             args = line.split()[1:]

@@ -125,10 +125,10 @@ def test_export_errors_name_the_folder(tmp_path, capsys):
 
 
 def test_export_refuses_a_goal_image_family(tmp_path, capsys):
+    from citywalker.config import to_dict
     from citywalker.models.baselines.families import GNMFamily
     from citywalker.models.baselines.gnm import GNMConfig
     from citywalker.models.checkpoint import save_family_policy
-    from citywalker.config import ConfigError, to_dict
 
     fam = GNMFamily(GNMConfig())
     ckpt = tmp_path / "gnm.ckpt"
