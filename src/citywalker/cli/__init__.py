@@ -25,11 +25,16 @@ COMMANDS = [
     "features",
     "train",  # train, finetune
     "import_checkpoint",
+    "export",
+    "import_bag",
     "scenarios",
     "eval",
     "serve_gps",
     "closed_loop",
+    "ros_node",
+    "view",
     "demo",
+    "experiment",
     "bench",
 ]
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from citywalker.config import ConfigError, from_dict, save_config, to_dict
 from citywalker.provenance import diff_settings
@@ -77,16 +77,14 @@ class ExpertPlan:
         seed / test_seed: seeds of the fine-tuning and of the test recording.
         train_scenarios: route kinds cycled over the fine-tuning runs: every other one a detour, crossings and
             crowds twice per cycle, so fine-tuning sees more of what the straight-to-target floor fails at (a
-            detour route holds one swerve of a few seconds; with 7 of them the policy got around 2 of 6
-            construction zones in closed loop, with 43 4 of 6, both with the runtime's 30 m look-ahead
-            target). The test runs cycle through the six kinds once each.
+            detour route holds only one swerve of a few seconds). The test runs cycle through the six kinds once
+            each.
         push_every_s / push_m: pushes off the path in the fine-tuning runs (mean seconds between them, largest
             sideways push; `ExpertJob`, DART-style noise injection): the expert never leaves its path, so without
             them the data has no example of getting back onto it. Never in the test runs.
-        clearance_m: the expert's gap to static obstacles (`ExpertJob`). With 0.2 m it passed construction zones
-            so closely that the policy, which learnt a little less than its swerve, hit every zone; with 0.5 m a
-            policy rotated only for near targets (`TrainPlan.finetune_heading_aug_max_steps` 10) turned back to
-            the route line before the zone's end and clipped it. 0.8 m (1.4 m off the line) leaves it that margin.
+        clearance_m: the expert's gap to static obstacles (`ExpertJob`): the policy learns a little less than the
+            expert's swerve, so the expert must leave it a margin round a construction zone.
+        The measurements behind these choices: docs/demo.md, "Measured".
     """
 
     train_clips: int = 60
@@ -175,6 +173,7 @@ class ClosedLoopPlan:
         city_seed: the closed-loop city (never seen in training).
         cruise_speed_mps: the robot's cruise speed; ÷ the policy's label rate = its step length.
         plan_hz: how often the policy re-plans (each plan encodes one frame).
+        max_time_s: seconds per episode (0 = the simulator's rule: 30 s + route length / 0.4 m/s).
     """
 
     scenarios: tuple[str, ...] = ("forward", "left", "right", "crossing", "detour", "crowd")
@@ -183,6 +182,47 @@ class ClosedLoopPlan:
     city_seed: int = 777
     cruise_speed_mps: float = 1.0
     plan_hz: float = 2.0
+    max_time_s: float = 0.0
+
+
+@dataclass
+class BaselinePlan:
+    """The field's baselines (GNM, ViNT, NoMaD) trained on the same data as CityWalker: pre-trained on the
+    pseudo-labelled videos (zero-shot), fine-tuned on the expert runs, scored offline on goal images and driven
+    in closed loop on a topological map of each route.
+
+    Their networks train from raw images (three EfficientNet-B0 / MobileNetV2 encoders per sample, ~50–200×
+    a CityWalker step on cached features on this CPU), so the CPU scales size them down: smaller frames, fewer
+    attention layers, a subsample of the windows, a few epochs, fewer closed-loop episodes than the policy. The
+    architectures and losses stay the reference's.
+
+    Attributes:
+        families: which to run (`gnm`, `vint`, `nomad`); () leaves the baselines out.
+        image_size: (width, height) of every family's frames (the reference: 85×64 GNM / ViNT, 96×96 NoMaD).
+        attention_layers: ViNT's and NoMaD's transformer layers (the reference's 4).
+        pretrain_epochs / finetune_epochs: epochs of each phase.
+        batch_size: samples per step.
+        stride: label steps between training windows (goals are drawn anew each epoch).
+        lr: peak learning rate of both phases.
+        closed_loop_families: the families driven in closed loop (each plan compares the frames with up to 9
+            map nodes).
+        closed_loop_episodes: episodes per scenario and GPS level of each of them.
+        closed_loop_plan_hz: their re-plan rate.
+        closed_loop_max_time_s: seconds per episode of theirs (0 = the policy's: `closed_loop.max_time_s`).
+    """
+
+    families: tuple[str, ...] = ("gnm", "vint", "nomad")
+    image_size: tuple[int, int] = (64, 48)
+    attention_layers: int = 2
+    pretrain_epochs: int = 2
+    finetune_epochs: int = 2
+    batch_size: int = 16
+    stride: int = 8
+    lr: float = 3e-4
+    closed_loop_families: tuple[str, ...] = ("gnm", "vint", "nomad")
+    closed_loop_episodes: int = 1
+    closed_loop_plan_hz: float = 1.0
+    closed_loop_max_time_s: float = 0.0
 
 
 @dataclass
@@ -195,8 +235,11 @@ class DemoPlan:
     expert: ExpertPlan = field(default_factory=ExpertPlan)
     train: TrainPlan = field(default_factory=TrainPlan)
     closed_loop: ClosedLoopPlan = field(default_factory=ClosedLoopPlan)
+    baselines: BaselinePlan = field(default_factory=BaselinePlan)
     workers: int = 2
     """processes for the parallel stages (recording, labeling, encoding, closed loop)"""
+    engine: Literal["local", "ray"] = "local"
+    """how labeling and encoding run: `workers` local processes, or Ray tasks (a cluster when RAY_ADDRESS is set)"""
     threads: int = 1
     """torch threads of the demo's own process (training, evaluation; 0 = torch's default). The CPU scales use
     one: this model's small operations ran 8× slower with two threads on a busy 2-core machine."""
@@ -208,6 +251,13 @@ class DemoPlan:
             raise ConfigError("expert.train_clips and expert.test_clips must be ≥ 1")
         if self.workers < 1:
             raise ConfigError("workers must be ≥ 1")
+        bad = [
+            f
+            for f in (*self.baselines.families, *self.baselines.closed_loop_families)
+            if f not in ("gnm", "vint", "nomad")
+        ]
+        if bad or not set(self.baselines.closed_loop_families) <= set(self.baselines.families):
+            raise ConfigError(f"baselines: families are gnm, vint, nomad, and closed-loop ones among them; got {bad}")
 
 
 def preset(scale: str) -> DemoPlan:
@@ -221,6 +271,15 @@ def preset(scale: str) -> DemoPlan:
             expert=ExpertPlan(train_clips=4, val_clips=0, test_clips=2),
             train=TrainPlan(width=64, depth=2, heads=4, ff_dim=128, pretrain_epochs=3, finetune_epochs=3),
             closed_loop=ClosedLoopPlan(scenarios=("forward", "left", "right"), episodes=1, gps_sigma_m=(0.0, 2.5)),
+            baselines=BaselinePlan(
+                image_size=(32, 32),
+                attention_layers=1,
+                pretrain_epochs=1,
+                finetune_epochs=1,
+                stride=20,
+                closed_loop_families=("vint",),
+                closed_loop_max_time_s=30.0,
+            ),
         )
     if scale == "small":
         return DemoPlan(scale=scale)
@@ -231,6 +290,7 @@ def preset(scale: str) -> DemoPlan:
             expert=ExpertPlan(train_clips=48, val_clips=4, test_clips=16),
             train=TrainPlan(width=256, depth=6, heads=8, ff_dim=1024, pretrain_epochs=20, finetune_epochs=20),
             closed_loop=ClosedLoopPlan(episodes=6),
+            baselines=BaselinePlan(image_size=(85, 64), attention_layers=4, stride=4, closed_loop_episodes=2),
         )
     return DemoPlan(
         scale=scale,
@@ -248,6 +308,17 @@ def preset(scale: str) -> DemoPlan:
             batch_size=32,
         ),
         closed_loop=ClosedLoopPlan(episodes=20, gps_sigma_m=(0.0, 2.5, 5.0)),
+        baselines=BaselinePlan(
+            image_size=(85, 64),
+            attention_layers=4,
+            pretrain_epochs=10,
+            finetune_epochs=10,
+            batch_size=64,
+            stride=1,
+            lr=5e-4,
+            closed_loop_episodes=20,
+            closed_loop_plan_hz=4.0,
+        ),
         workers=8,
         threads=0,
     )
@@ -317,6 +388,11 @@ class Layout:
 
     def checkpoint(self, name: str) -> Path:
         return self.runs / name / "last.ckpt"
+
+    @property
+    def closed_loop_baselines(self) -> Path:
+        """The baselines' closed-loop trials (their own episode count)."""
+        return self.root / "closed-loop-baselines"
 
     @property
     def offline(self) -> Path:
