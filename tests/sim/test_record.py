@@ -9,9 +9,9 @@ import pytest
 
 from citywalker.cli import main
 from citywalker.dataset.format import Dataset
-from citywalker.trajectory import read_tum
 from citywalker.sim import CameraConfig
 from citywalker.sim.camera import CAMERA_CLASSES, intrinsics_of
+from citywalker.trajectory import read_tum
 from citywalker.video.source import probe, read_intrinsics_json
 
 
