@@ -68,6 +68,20 @@ def test_sample_frames_at_pose_rate(tmp_path):
     assert np.allclose(sample_times(0.0, 1.0, 5.0), [0, 0.2, 0.4, 0.6, 0.8])
 
 
+@pytest.mark.parametrize("rate", [Fraction(24), Fraction(25), Fraction(30000, 1001), Fraction(60000, 1001)])
+def test_common_frame_rates_at_the_pose_rate(tmp_path, rate):
+    """Film, PAL, NTSC and NTSC at 60: the 5 Hz grid shows the frame the rule says (the last one at or before
+    each grid time), with its own time."""
+    pts = np.arange(int(2 * rate)) / float(rate)
+    path = write_video(tmp_path / "r.mp4", pts, time_base=1 / rate)
+    info = probe(path)
+    assert info.fps == pytest.approx(float(rate), rel=0.01)  # the helper's stream states 30 fps; pts rule
+    got = list(sample_frames(info, 5.0, gray=True))
+    grid = sample_times(0.0, info.t_end, 5.0)
+    assert [frame_index(f) for _, f in got] == [expected_index(pts, t) for t in grid]
+    assert np.allclose([t for t, _ in got], pts[[expected_index(pts, t) for t in grid]], atol=1e-4)
+
+
 def test_resize_and_bad_requests(tmp_path):
     path = write_video(tmp_path / "x.mp4", np.arange(10) / 30)
     ((t, f),) = read_frames_at(path, [0.1], size=(96, 48))
