@@ -4,7 +4,9 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
+import numpy as np
 import pytest
 
 from citywalker.cli import main
@@ -71,5 +73,27 @@ def test_the_smallest_sweep_end_to_end_and_resumed(tmp_path, capsys):
     assert main(["experiment", "scale", *TINY, "--out", str(out)]) == 0  # everything done: nothing is redone
     assert {p: p.stat().st_mtime_ns for p in (out / "points").rglob("result.json")} == written
     assert capsys.readouterr().out.count("skipped") == 3  # the data stages
+    # a point whose result was lost is scored again from its finished training, which keeps its cost
+    first = points["h0.01-s0"]["times"]["pretrain"]["seconds"]
+    (out / "points" / "h0.01-s0" / "result.json").unlink()
+    assert main(["experiment", "scale", *TINY, "--out", str(out)]) == 0
+    again = json.loads((out / "points" / "h0.01-s0" / "result.json").read_text())
+    assert again["times"]["pretrain"]["seconds"] >= first
     assert main(["experiment", "scale", *TINY, "--epochs", "2", "--out", str(out)]) == 2  # other settings: refused
     assert "another --out" in capsys.readouterr().err
+    # the true-labels ablation trains on the same rows (frames, features) with the recorder's true poses as labels
+    from citywalker.dataset.format import Dataset
+    from citywalker.experiments.data import data_context, training_view
+    from citywalker.experiments.plan import Point
+    from citywalker.trajectory import read_tum
+
+    ctx = data_context(ExperimentPlan(data_dir=str(out / "data")), out)
+    view = training_view(ctx, Point("t", 0.01, "walk", 0, 32, 1, ablation="true-labels"), tmp_path)
+    assert (view / "features").is_symlink() and not (view / "poses").is_symlink()
+    for rec in Dataset(view).records(status="ok"):
+        mine = read_tum(view / "poses" / f"{rec.id}.tum")
+        vo = read_tum(out / "data" / "web-1hz" / "poses" / f"{rec.id}.tum")
+        gt = read_tum(out / "data" / "walks" / "gt" / f"{Path(rec.source).stem}.tum")
+        assert np.array_equal(mine.t, vo.t)
+        for t, pose in zip(mine.t, mine.poses, strict=True):
+            assert np.allclose(pose, gt.poses[np.argmin(np.abs(gt.t - t))], atol=1e-6)

@@ -11,15 +11,18 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from citywalker.atomic import atomic_write_json, atomic_write_text
-from citywalker.config import to_dict
+from citywalker.config import ConfigError, to_dict
 from citywalker.dataset.format import Dataset
 from citywalker.demo.plan import Layout, load_or_save_plan
 from citywalker.demo.runner import Context, run_stages
-from citywalker.experiments.plan import ExperimentPlan, Point, videos_for
+from citywalker.experiments.plan import TRUE_LABELS, ExperimentPlan, Point, videos_for
 
 DATA_STAGES = ("record", "label", "features")
 LINKED = ("poses", "meta", "gt", "gps", "annotations", "features")
@@ -30,7 +33,7 @@ def data_context(plan: ExperimentPlan, out: Path, progress: bool = True) -> Cont
     or with `plan.data_dir` another experiment's, as they were made (their saved plan)."""
     import yaml
 
-    from citywalker.config import ConfigError, from_dict
+    from citywalker.config import from_dict
     from citywalker.demo.pipeline import STAGES
     from citywalker.demo.plan import DemoPlan
 
@@ -58,13 +61,22 @@ def video_durations(ctx: Context) -> dict[str, float]:
     return {v["stem"]: float(v["duration_s"]) for v in walk_job(ctx).videos()}
 
 
-def make_view(src: Path, dst: Path, clip_ids: list[str]) -> Path:
-    """A dataset at `dst` holding the clips `clip_ids` of `src`, its files linked (see the module docstring)."""
+def make_view(
+    src: Path,
+    dst: Path,
+    clip_ids: list[str],
+    linked: tuple[str, ...] = LINKED,
+    fill: Callable[[Path], None] | None = None,
+) -> Path:
+    """A dataset at `dst` holding the clips `clip_ids` of `src`, the folders `linked` linked (see the module
+    docstring); `fill(dst)` writes what is not linked."""
     if (dst / "clips.jsonl").exists():
         return dst
     ds = Dataset(src)
     dst.mkdir(parents=True, exist_ok=True)
-    for name in LINKED:
+    if fill is not None:
+        fill(dst)
+    for name in linked:
         target, link = (src / name).resolve(), dst / name
         if target.exists() and not link.exists():
             os.symlink(target, link, target_is_directory=True)
@@ -78,11 +90,32 @@ def make_view(src: Path, dst: Path, clip_ids: list[str]) -> Path:
 
 
 def training_view(ctx: Context, point: Point, out: Path) -> Path:
-    """The label-rate web dataset restricted to the point's videos."""
+    """The label-rate web dataset restricted to the point's videos (with their true poses for `true-labels`)."""
     stems = set(videos_for(point.hours, point.mix, video_durations(ctx)))
-    ds = Dataset(ctx.layout.web_labels)
-    clips = [r.id for r in ds.records(status="ok") if Path(r.source).stem in stems]
-    return make_view(ctx.layout.web_labels, out / "views" / f"{point.mix}-{point.hours:g}h", clips)
+    src = ctx.layout.web_labels
+    records = [r for r in Dataset(src).records(status="ok") if Path(r.source).stem in stems]
+    clips = [r.id for r in records]
+    name = f"{point.mix}-{point.hours:g}h"
+    if point.ablation != TRUE_LABELS:
+        return make_view(src, out / "views" / name, clips)
+    truth = {r.id: ctx.layout.walks / "gt" / f"{Path(r.source).stem}.tum" for r in records}
+    linked = tuple(n for n in LINKED if n != "poses")
+    return make_view(src, out / "views" / f"{name}-true", clips, linked, lambda dst: true_poses(src, truth, dst))
+
+
+def true_poses(src: Path, truth: dict[str, Path], dst: Path) -> None:
+    """`dst/poses/<clip>.tum`: for every pose row of `src` (the frames its labels and features belong to), the
+    true camera pose of that frame, so that only the labels change."""
+    from citywalker.trajectory import Trajectory, read_tum, write_tum
+
+    for clip, gt_path in truth.items():
+        labels, gt = read_tum(src / "poses" / f"{clip}.tum"), read_tum(gt_path)
+        rows = np.searchsorted(gt.t, labels.t).clip(1, len(gt.t) - 1)
+        rows -= (np.abs(gt.t[rows - 1] - labels.t) < np.abs(gt.t[rows] - labels.t)).astype(rows.dtype)
+        off = np.abs(gt.t[rows] - labels.t).max()
+        if off > 1e-3:
+            raise ConfigError(f"{gt_path}: no true pose within 1 ms of a label row of {clip} (off by {off:.3f} s)")
+        write_tum(dst / "poses" / f"{clip}.tum", Trajectory(labels.t, gt.poses[rows]))
 
 
 def test_view(ctx: Context, context: int | None, out: Path) -> Path:

@@ -36,7 +36,10 @@ ABLATIONS: dict[str, tuple[str, dict[str, Any]]] = {
     "context-8": ("8 context frames (not 5)", {"samples.context": 8}),
     "no-rotations": ("no heading rotations in pre-training", {"samples.heading_aug_prob": 0.0}),
     "target-noise": ("target noise σ 1 step in pre-training", {"samples.target_noise_std": 1.0}),
+    # the same clips, frames and features with the simulator's true poses as labels: what label noise costs
+    "true-labels": ("the recording's true poses as labels instead of VO's", {}),
 }
+TRUE_LABELS = "true-labels"
 
 
 @dataclass(frozen=True)

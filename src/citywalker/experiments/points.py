@@ -100,12 +100,20 @@ def run_point(item: tuple[dict[str, Any], Point, str]) -> dict[str, Any]:
     if result_path.exists():
         return json.loads(result_path.read_text())
     cfg = load_train_config(home / "configs" / "pretrain.yaml")
-    times: dict[str, dict[str, float]] = {}
+    times_path = home / "times.json"
+    # each stage's time is added up over the attempts that reached its end, so that a resumed point still reports
+    # what its training cost (a resumed, finished training itself takes a second)
+    times: dict[str, dict[str, float]] = json.loads(times_path.read_text()) if times_path.exists() else {}
 
     def timed(name: str, fn, *args):
         t0, c0 = time.perf_counter(), cpu_seconds()
         value = fn(*args)
-        times[name] = {"seconds": round(time.perf_counter() - t0, 1), "cpu_seconds": round(cpu_seconds() - c0, 1)}
+        spent = times.get(name, {"seconds": 0.0, "cpu_seconds": 0.0})
+        times[name] = {
+            "seconds": round(spent["seconds"] + time.perf_counter() - t0, 1),
+            "cpu_seconds": round(spent["cpu_seconds"] + cpu_seconds() - c0, 1),
+        }
+        atomic_write_json(times_path, times)
         return value
 
     models = [(ZERO_SHOT, timed("pretrain", _fit, cfg, None, False))]
