@@ -130,17 +130,7 @@ class GoalImageLightning(PolicyLightning):
         hw = self.family.image_hw
         inputs = dict(batch, obs=stack_frames(batch["obs"], hw), goal=stack_frames(batch["goal"][:, None], hw))
         terms = {"total" if k == "loss" else k: v for k, v in self.family.loss(self.model, inputs).items()}
-        on_step = stage == "train"
-        for k, v in terms.items():
-            self.log(
-                f"{stage}/{k}",
-                v,
-                on_step=on_step,
-                on_epoch=True,
-                prog_bar=k == "total",
-                batch_size=batch["obs"].shape[0],
-                sync_dist=not on_step,
-            )
+        self._log_terms(terms, stage, batch["obs"].shape[0])
         return terms
 
     def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> None:

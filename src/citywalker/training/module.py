@@ -93,6 +93,20 @@ class PolicyLightning(L.LightningModule):
     def _step(self, batch: dict[str, torch.Tensor], stage: str) -> dict[str, torch.Tensor]:
         raise NotImplementedError
 
+    def _log_terms(self, terms: dict[str, torch.Tensor], stage: str, batch_size: int) -> None:
+        """Each loss term as `<stage>/<name>`: per step and per epoch in training, per epoch (synced) otherwise."""
+        on_step = stage == "train"
+        for k, v in terms.items():
+            self.log(
+                f"{stage}/{k}",
+                v,
+                on_step=on_step,
+                on_epoch=True,
+                prog_bar=k == "total",
+                batch_size=batch_size,
+                sync_dist=not on_step,
+            )
+
     def on_train_batch_start(self, batch: Any, batch_idx: int) -> None:
         torch.manual_seed(mix_seed(self.seed, 3, self.global_step, self.global_rank))
 
@@ -157,17 +171,7 @@ class CityWalkerLightning(PolicyLightning):
             targets["future_features"] = self._features(batch, "future")
         terms = policy_losses(out, targets, self.loss_cfg)
         bsz = obs.shape[0]
-        on_step = stage == "train"
-        for k, v in terms.items():
-            self.log(
-                f"{stage}/{k}",
-                v,
-                on_step=on_step,
-                on_epoch=True,
-                prog_bar=k == "total",
-                batch_size=bsz,
-                sync_dist=not on_step,
-            )
+        self._log_terms(terms, stage, bsz)
         if stage != "train":
             hit = ((out.arrival_logits.reshape(-1) > 0).float() == batch["arrival"].reshape(-1).float()).float()
             self.log(f"{stage}/arrival_accuracy", hit.mean(), on_epoch=True, batch_size=bsz, sync_dist=True)
