@@ -128,6 +128,7 @@ def plot_scale(plan: ExperimentPlan, summary: dict[str, Any], path: Path) -> Non
             ax.axhline(v["Mean"], color="0.4", linestyle=style, label=name)
     ax.set_xscale("log")
     ax.set_xticks(hours, [f"{h:g}" for h in hours])
+    ax.set_xticks([], minor=True)  # the log axis's minor labels would print over the amounts
     ax.set_xlabel("hours of web video (log)")
     ax.set_ylabel("MAOE scenario mean (°) ↓")
     ax.set_title(f"Data scale ({plan.mix} videos)")
