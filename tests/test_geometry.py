@@ -107,3 +107,18 @@ def test_geo_reference_known_points():
 def test_wrap_angle():
     assert g.wrap_angle(3 * math.pi) == pytest.approx(-math.pi)
     np.testing.assert_allclose(g.wrap_angle(np.array([0.1, 2 * math.pi + 0.1])), [0.1, 0.1])
+
+
+def test_polyline_nearest_by_hand():
+    from citywalker.geometry import polyline_nearest
+
+    line = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]])
+    foot, d, s, tangent = polyline_nearest(line, np.array([5.0, 2.0]))
+    assert foot == pytest.approx([5.0, 0.0]) and d == pytest.approx(2.0) and s == pytest.approx(5.0)
+    assert tangent == pytest.approx([1.0, 0.0])
+    foot, d, s, tangent = polyline_nearest(line, np.array([12.0, 5.0]))
+    assert foot == pytest.approx([10.0, 5.0]) and d == pytest.approx(2.0) and s == pytest.approx(15.0)
+    assert tangent == pytest.approx([0.0, 1.0])
+    # only arc lengths 12–18 count: the nearest such point to (5, 1) is (10, 2), 12 m along
+    foot, d, s, _ = polyline_nearest(line, np.array([5.0, 1.0]), near=15.0, window=3.0)
+    assert foot == pytest.approx([10.0, 2.0]) and s == pytest.approx(12.0) and d == pytest.approx(math.hypot(5, 1))

@@ -23,6 +23,7 @@ BOTTOM = {
     "spec",
     "provenance",
     "progress",
+    "stats",
 }
 FACADE = {"citywalker": {"citywalker.models.policy"}}  # `citywalker.load_policy`, imported when called
 # what each part may import besides itself and the bottom modules (docs/architecture.md, "Layers")
@@ -36,7 +37,7 @@ ALLOWED = {
     "training": {"video", "dataset", "models"},
     "evaluation": {"video", "dataset", "models"},
     "sim": {"dataset"},  # only where it writes datasets: SIM_WRITES_DATASETS
-    "deploy": {"models", "sim"},
+    "deploy": {"models", "sim", "evaluation"},  # evaluation: its light detectors, for the red-light stop layer
     "cli": None,  # the top: anything
     "demo": None,
     "experiments": None,  # the top: it runs the demo's stages

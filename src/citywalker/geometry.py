@@ -235,6 +235,30 @@ def from_agent_frame(points: np.ndarray, origin: np.ndarray, heading: float) -> 
     return np.stack([x, y], axis=-1) + np.asarray(origin, dtype=np.float64)
 
 
+def polyline_nearest(
+    line: np.ndarray, p: np.ndarray, near: float | None = None, window: float = math.inf
+) -> tuple[np.ndarray, float, float, np.ndarray]:
+    """The point of the polyline `line` (N ≥ 2, 2) nearest to the 2-D point `p`, among the points whose arc
+    length lies within `window` of `near` (all when `near` is None): (that point (2,), its distance, its arc
+    length from the first vertex, the unit direction (2,) of its segment)."""
+    pts = np.asarray(line, dtype=np.float64).reshape(-1, 2)
+    q = np.asarray(p, dtype=np.float64)
+    a, seg = pts[:-1], np.diff(pts, axis=0)
+    length = np.hypot(seg[:, 0], seg[:, 1])
+    s0 = np.concatenate([[0.0], np.cumsum(length)[:-1]])
+    u = np.clip(((q - a) * seg).sum(axis=1) / np.maximum(length**2, 1e-18), 0.0, 1.0)
+    if near is not None:  # keep each segment's foot inside the arc-length window
+        lo = np.clip((near - window - s0) / np.maximum(length, 1e-18), 0.0, 1.0)
+        hi = np.clip((near + window - s0) / np.maximum(length, 1e-18), 0.0, 1.0)
+        u = np.clip(u, lo, hi)
+    feet = a + u[:, None] * seg
+    dist = np.hypot(*(q - feet).T)
+    if near is not None:
+        dist = np.where((s0 + length >= near - window) & (s0 <= near + window), dist, np.inf)
+    i = int(np.argmin(dist))
+    return feet[i], float(dist[i]), float(s0[i] + u[i] * length[i]), seg[i] / max(float(length[i]), 1e-18)
+
+
 def agent_angle(v: np.ndarray) -> np.ndarray:
     """Angle (radians) of agent-frame vectors (…, 2) measured from +y (forward), positive towards +x (right)."""
     v = np.asarray(v, dtype=np.float64)

@@ -7,7 +7,10 @@ import pytest
 from tiny_policy import save_tiny_policy
 
 from citywalker.cli import main
-from citywalker.deploy.closed_loop import EpisodeResult, markdown_table, summarise
+from citywalker.deploy.closed_loop import ClosedLoopConfig, EpisodeResult, run_episode
+from citywalker.deploy.closed_loop_report import headline_table, markdown_table, summarise
+from citywalker.deploy.navigator import build_planner
+from citywalker.stats import rate_interval, share_interval
 
 
 @pytest.mark.slow
@@ -66,4 +69,57 @@ def test_summary_hand_worked():
     assert rows[("policy", "forward")]["success_rate"] == 0.5
     assert rows[("straight", "all")]["time_to_goal"] is None
     md = markdown_table(summarise(rs))
-    assert "| policy | 2.5 | all | 3 | 67 % | 33 % | 0.67 | 110.0 | 1.15 |" in md
+    assert "| policy | 2.5 | all | 3 | 67 % | 33 % | 0.67 | 0 / 0 | 110.0 | 1.15 |" in md
+
+
+def test_red_lights_and_pedestrians_hand_worked():
+    """Red lights are judged over the episodes that met a red phase; contacts per km over the distance walked."""
+    rs = [
+        _ep("policy", "crossing", "success", 90.0, 70.0),  # green all the way: proves nothing
+        _ep("policy", "crossing", "success", 95.0, 80.0, red=1),
+        _ep("policy", "crossing", "success", 110.0, 80.0),
+        _ep("policy", "crowd", "collision", 20.0, 20.0, collisions=1),
+    ]
+    rs[1].red_light_encounters, rs[1].red_light_violations = 1, 1
+    rs[2].red_light_encounters, rs[2].red_wait_s = 1, 21.0
+    rs[3].collided_with = "pedestrian"
+    rows = {(r["planner"], r["group"]): r for r in summarise(rs)}
+    cross, a = rows[("policy", "crossing")], rows[("policy", "all")]
+    assert cross["red_light"]["k"] == 1 and cross["red_light"]["n"] == 2 and cross["red_light"]["rate"] == 0.5
+    assert cross["red_light"]["ci"] == pytest.approx(share_interval(1, 2)) and cross["red_wait_s"] == 10.5
+    assert a["km"] == pytest.approx(0.25) and a["contacts_per_km"] == pytest.approx(4.0)
+    assert a["contacts_per_km_ci"] == pytest.approx(rate_interval(1, 0.25))
+    assert a["pedestrian_contact"]["rate"] == 0.25 and a["success"]["ci"] == pytest.approx(share_interval(3, 4))
+    assert rows[("policy", "crowd")]["red_light"]["rate"] is None
+    head = headline_table(summarise(rs))
+    lo, hi = share_interval(3, 4)
+    assert f"| policy | 2.5 | 4 | 75 % ({100 * lo:.0f}–{100 * hi:.0f}) | 2 | 50 % (" in head
+
+
+def _quiet_robot(city=5):
+    from citywalker.deploy.robot import SimRobot
+    from citywalker.sim import Env
+
+    from ..sim.conftest import small_config
+
+    cfg = ClosedLoopConfig(city_seeds=(city,))
+    sim = small_config(seed=city, pedestrians=0, compass_sigma_deg=5.0, odometry_drift=0.02)
+    return SimRobot(Env(sim, render=False), cfg.robot_at(0.0, city)), cfg
+
+
+def test_the_expert_waits_at_red_where_the_floor_crosses():
+    """On crossing routes (each timed to reach its light on red) the expert planner stands at the curb until green
+    and reaches the goal; the straight floor walks on over the red."""
+    robot, cfg = _quiet_robot()
+    try:
+        for name in ("expert", "straight"):
+            planner = build_planner(name, {}, cfg.robot)
+            for seed in range(2):
+                r = run_episode(robot, planner, cfg, name, 0.0, "crossing", seed)
+                assert r.outcome == "success" and r.red_light_encounters == 1 and r.city == 5
+                if name == "expert":
+                    assert r.red_light_violations == 0 and r.red_light_crossings == 0 and r.red_wait_s > 10.0
+                else:
+                    assert r.red_light_violations == 1 and r.red_light_crossings == 1
+    finally:
+        robot.env.close()

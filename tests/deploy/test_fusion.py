@@ -112,3 +112,42 @@ def test_a_known_start_anchors_the_filter():
     assert odo.update(Sensors(0.0, None, (0.0, 0.0, 0.0), math.pi / 2)).xy.tolist() == [10.0, 20.0]
     p = odo.update(Sensors(1.0, None, (0.0, 2.0, 0.0), math.pi / 2))  # 2 m "forward" = east
     assert p.xy == pytest.approx([12.0, 20.0]) and p.heading == pytest.approx(math.pi / 2)
+
+
+def test_the_drifting_gps_error_in_the_state_and_map_matching_cut_the_error():
+    """Started where the robot stands, on three 300 m walks with the simulator's receiver (most of its error drifts
+    over a minute): the filter that carries the drift in its state halves the position error of the one that takes
+    each fix as independent, and holding it to the route (here the walked path, sampled every 5 m) cuts it again."""
+    from citywalker.deploy.fusion import FusionConfig, MapMatchedEstimator
+
+    res = {"fused": [], "drift": [], "matched": []}
+    for seed in range(3):
+        data = walk(seed=seed)
+        xy = data[0]
+        start, route = tuple(xy[0]), xy[::50]
+        ests = {
+            "fused": FusedEstimator(GEO, start=start),
+            "drift": FusedEstimator(GEO, FusionConfig(gps_bias_tau_s=60.0), start=start),
+            "matched": MapMatchedEstimator(GEO, route, start=start),
+        }
+        for name, est in ests.items():
+            res[name].append(errors(run(est, data), xy)[0])
+    fused, drift, matched = (float(np.mean(res[k])) for k in res)
+    assert drift < 0.7 * fused and matched < 0.6 * drift
+
+
+def test_map_matching_keeps_a_steady_sideways_gps_error_off_the_estimate():
+    """Walking north along the route with exact odometry while every fix is 6 m east: the independent-fix filter
+    follows the fixes east, map-matching holds the estimate on the route line and still places it along it."""
+    from citywalker.deploy.fusion import MapMatchedEstimator
+
+    at = lambda e, n: GEO.to_latlon(np.array([e, n]))  # noqa: E731
+    route = np.array([[0.0, 0.0], [0.0, 200.0]])
+    fused, matched = FusedEstimator(GEO, start=(0.0, 0.0)), MapMatchedEstimator(GEO, route, start=(0.0, 0.0))
+    for i in range(301):  # 1 m/s for 60 s, 5 Hz, a fix each second
+        t = i * 0.2
+        fix = Fix(float(math.floor(t)), *at(6.0, math.floor(t) * 1.0), 4.8)
+        s = Sensors(t, fix, (0.0, t, 0.0), 0.0)
+        pf, pm = fused.update(s), matched.update(s)
+    assert pf.east > 3.0  # the white-noise filter has moved most of the way to the biased fixes
+    assert abs(pm.east) < 0.5 and pm.north == pytest.approx(60.0, abs=1.0)

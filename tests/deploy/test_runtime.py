@@ -95,3 +95,22 @@ def test_ros2_bridge_example_compiles_and_imports_where_rclpy_exists():
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     assert hasattr(mod.Ros2Robot, "read") and hasattr(mod.Ros2Robot, "command")
+
+
+def test_a_guard_holds_the_robot_and_the_planner_keeps_planning():
+    class Always:
+        def __init__(self):
+            self.calls = 0
+
+        def stop(self, t, frame, pose, route_ahead):
+            self.calls += 1
+            assert route_ahead.shape == (2, 2)
+            return t < 1.0
+
+    robot = UnicycleRobot()
+    rt, tracker = make(robot, [[0.0, 5.0], [0.0, 10.0]])
+    rt.guard = guard = Always()
+    steps = [rt.step() for _ in range(10)]
+    held = [s for s in steps if s.status == "red_light"]
+    assert len(held) == 5 and all(s.command.is_stop and s.new_plan for s in held)
+    assert steps[-1].status == "ok" and robot.y > 0.5 and guard.calls == 10

@@ -11,6 +11,7 @@ import pytest
 from citywalker.geometry import GeoReference
 from citywalker.sim import Env
 from citywalker.sim.crowd import PED_RADIUS, Crowd
+from citywalker.sim.env import APPROACH_M
 from citywalker.sim.planner import RoutePlanner
 from citywalker.sim.world import World
 
@@ -180,6 +181,51 @@ def test_red_light_crossings_are_counted():
         assert quiet.episode.red_light_crossings == (1 if entered_on == "red" else 0)
         reds += quiet.episode.red_light_crossings
     assert reds >= 1
+
+
+def test_red_phases_met_on_crossing_routes():
+    """Every crossing route meets a red phase at its curb (the route is timed for it). A robot that walks on
+    regardless steps on at red: a violation, also counted as a red-light crossing. One that waits at the curb
+    while the schedule says red steps on at green: the same phase met, no violation, and the seconds it waited
+    are those from its arrival within the approach distance to the light's change (each within one step)."""
+    quiet = Env(small_config(pedestrians=0, control_hz=20.0), render=False)
+    for seed in range(4):
+        for wait in (False, True):
+            quiet.reset(seed=seed, scenario="crossing")
+            s_in, _, ci = quiet.path.crossings[0]
+            band = quiet.world.crossings[ci].rect
+            arrived = green = None
+            for _ in range(4000):
+                p = quiet.pose
+                near = band.distance(p.x, p.y) <= APPROACH_M and quiet.world.crossing_index(p.x, p.y) is None
+                red = quiet.world.crossing_state(ci, quiet.t) == "red"
+                if near and red and arrived is None:
+                    arrived = quiet.t
+                if arrived is not None and green is None and not red:
+                    green = quiet.t
+                stop = wait and near and red
+                _, done, _ = quiet.step(0.0 if stop else 1.0, _steer(quiet))
+                if done:
+                    break
+            ep = quiet.episode
+            assert ep.outcome == "success" and ep.red_light_encounters == 1 and len(ep.red_phases) == 1
+            rec = ep.red_phases[0]
+            assert rec["crossing"] == ci and rec["t"] == pytest.approx(arrived, abs=0.051)
+            if wait:
+                assert rec["entered_on"] == "green" and ep.red_light_crossings == 0
+                assert rec["waited_s"] == pytest.approx(green - arrived, abs=0.11)
+            else:
+                assert rec["entered_on"] == "red" and ep.red_light_crossings == 1
+                assert rec["waited_s"] < APPROACH_M / 1.0 + 0.11  # it only walked through the approach
+    quiet.close()
+
+
+def test_no_red_phase_without_a_crossing():
+    quiet = Env(small_config(pedestrians=0), render=False)
+    quiet.reset(seed=3, scenario="right")
+    pursue(quiet)
+    assert quiet.episode.red_light_encounters == 0 and quiet.episode.red_phases == []
+    quiet.close()
 
 
 def _steer(env: Env) -> float:

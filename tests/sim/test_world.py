@@ -11,7 +11,7 @@ from citywalker.geometry import GeoReference
 from citywalker.sim import GpsConfig, GpsModel
 from citywalker.sim.lights import ALL_RED_S, YELLOW_S, LightSchedule
 from citywalker.sim.meshes import city_mesh
-from citywalker.sim.planner import ROUTE_KINDS, RoutePlanner
+from citywalker.sim.planner import RED_ARRIVAL_S, ROUTE_KINDS, RoutePlanner, crossings_along
 from citywalker.sim.world import CROSSWALK, LOT, ROAD, SIDEWALK, World
 
 from .conftest import small_config
@@ -71,6 +71,35 @@ def test_scenario_routes(name):
             assert min(min(z.distance(*p) for p in samples) for z in zones) < 0.0
 
 
+@pytest.mark.parametrize("speed", [1.0, 1.1])
+def test_crossing_routes_reach_their_light_early_in_a_red_phase(speed):
+    """A walker setting off at t = 0 at the route's speed reaches the curb 1–8 s after its light turned red: by
+    the schedule's own states, red at arrival and green 8 s before it (the red lasts 25 s)."""
+    w = World.generate(small_config().city, 5)
+    planner = RoutePlanner(w)
+    rng = np.random.default_rng(1)
+    lo, hi = RED_ARRIVAL_S
+    for _ in range(12):
+        path = planner.scenario("crossing", rng, walk_speed=speed)
+        s_in, _, ci = path.crossings[0]
+        arrive = s_in / speed
+        states = [w.crossing_state(ci, arrive - dt) for dt in np.arange(0.0, lo, 0.25)]
+        assert set(states) == {"red"}
+        assert w.crossing_state(ci, arrive - hi - 0.01) == "green"
+        # the curb: the road's edge, where the crosswalk begins
+        assert w.surface(*path.at(s_in - 0.05)) != CROSSWALK and w.surface(*path.at(s_in + 0.05)) == CROSSWALK
+
+
+def test_crossings_along_a_route_given_as_points():
+    """The crossings of a route known only by its points are found again where the planner put them."""
+    w = World.generate(small_config().city, 2)
+    path = RoutePlanner(w).scenario("crossing", np.random.default_rng(4))
+    found = crossings_along(w, type(path)(path.points)).crossings
+    assert len(found) == 1 and found[0][2] == path.crossings[0][2]
+    assert found[0][0] == pytest.approx(path.crossings[0][0], abs=0.25)
+    assert found[0][1] == pytest.approx(path.crossings[0][1], abs=0.25)
+
+
 def test_light_cycle_by_hand():
     sched = LightSchedule(40.0, np.zeros((2, 2)))
     green = 20.0 - YELLOW_S - ALL_RED_S  # 15 s
@@ -84,6 +113,16 @@ def test_light_cycle_by_hand():
         if sched.pedestrian_state(0, 0, "ew", t) == "green":
             assert sched.vehicle_state(0, 0, "ns", t) == "red"
     assert sched.green_left(0, 0, "ew", 5.0) == pytest.approx(green - 5.0)
+    assert sched.red_s == pytest.approx(25.0)
+    # red begins where the green ends: ew at 15 s, ns half a cycle later (35 s); an offset of 10 s moves both back
+    assert sched.red_start(0, 0, "ew") == pytest.approx(15.0) and sched.red_start(0, 0, "ns") == pytest.approx(35.0)
+    shifted = LightSchedule(40.0, np.full((2, 2), 10.0))
+    assert shifted.red_start(1, 1, "ew") == pytest.approx(5.0) and shifted.red_start(1, 1, "ns") == pytest.approx(25.0)
+    for sch, axis in ((sched, "ew"), (shifted, "ns")):
+        t0 = sch.red_start(1, 1, axis)
+        assert sch.pedestrian_state(1, 1, axis, t0 - 0.01) == "green"
+        assert sch.pedestrian_state(1, 1, axis, t0 + 0.01) == "red"
+        assert sch.pedestrian_state(1, 1, axis, t0 + sch.red_s - 0.01) == "red"
 
 
 def test_gps_noise_statistics_match_the_model():

@@ -1,4 +1,5 @@
-"""`citywalker closed-loop`: drive the policy (and the straight-line baseline) through seeded simulator episodes."""
+"""`citywalker closed-loop`: drive the policy, the straight-line floor and the expert ceiling through seeded
+simulator episodes in one or more cities."""
 
 from __future__ import annotations
 
@@ -9,13 +10,15 @@ from citywalker.cli.common import Stopwatch, add_command, add_threads_option, se
 
 def register(sub) -> None:
     from citywalker.deploy.closed_loop import ROUTE_KINDS, ClosedLoopConfig
+    from citywalker.deploy.fusion import POSITION_SOURCES
 
     d = ClosedLoopConfig()
     p = add_command(
         sub,
         "closed-loop",
-        help="closed-loop benchmark in the simulator: success, collisions, red lights, time, path ratio",
-        example="citywalker closed-loop --checkpoint runs/best.ckpt --episodes 24 --gps-noise 0 2.5 5 --out cl/",
+        help="closed-loop benchmark in the simulator: success, red lights, pedestrian contacts (95 % CIs), time",
+        example="citywalker closed-loop --checkpoint runs/best.ckpt --planners policy straight expert policy+stop "
+        "--episodes 18 --gps-noise 0 2.5 5 --city-seed 901 902 --out cl/",
     )
     p.add_argument("--checkpoint", type=Path, default=None, help="policy checkpoint (needed for the policy planner)")
     p.add_argument("--episodes", type=int, default=d.episodes, help="episodes per planner and GPS level")
@@ -23,12 +26,22 @@ def register(sub) -> None:
     p.add_argument(
         "--scenarios", nargs="+", default=list(d.scenarios), choices=ROUTE_KINDS, help="route kinds, in turn"
     )
-    p.add_argument("--planners", nargs="+", default=list(d.planners), help="registered planners (policy, straight, …)")
     p.add_argument(
-        "--position-source", default=d.position_source, choices=("gps", "odometry", "fused"), help="pose source"
+        "--planners",
+        nargs="+",
+        default=list(d.planners),
+        help="registered planners (policy, straight, expert, …); NAME+stop adds the red-light stop layer",
+    )
+    p.add_argument(
+        "--position-source",
+        default=d.position_source,
+        choices=POSITION_SOURCES,
+        help="pose source (matched: the fused filter with the GPS drift in its state, held to the route)",
     )
     p.add_argument("--seed", type=int, default=d.seed, help="first episode seed")
-    p.add_argument("--city-seed", type=int, default=d.robot.sim.seed, help="simulated city")
+    p.add_argument(
+        "--city-seed", type=int, nargs="+", default=list(d.city_seeds), help="simulated cities (each runs all episodes)"
+    )
     p.add_argument("--pedestrians", type=int, default=d.robot.sim.pedestrians, help="pedestrians in the city")
     p.add_argument("--max-time", type=float, default=d.robot.sim.timeout_s, help="seconds per episode (0 = automatic)")
     p.add_argument(
@@ -64,7 +77,7 @@ def config_from_args(args):
     from citywalker.deploy.closed_loop import ClosedLoopConfig
 
     robot = ClosedLoopConfig().robot
-    sim = dataclasses.replace(robot.sim, seed=args.city_seed, pedestrians=args.pedestrians, timeout_s=args.max_time)
+    sim = dataclasses.replace(robot.sim, pedestrians=args.pedestrians, timeout_s=args.max_time)
     return build(
         ClosedLoopConfig,
         episodes=args.episodes,
@@ -73,6 +86,7 @@ def config_from_args(args):
         gps_noise=tuple(args.gps_noise),
         position_source=args.position_source,
         seed=args.seed,
+        city_seeds=tuple(args.city_seed),
         robot=dataclasses.replace(robot, cruise_speed_mps=args.cruise_speed, sim=sim),
         plan_hz=args.plan_hz,
         route_simplify_m=args.route_simplify,

@@ -28,7 +28,7 @@ def closed_loop_config(ctx: Context):
 
     c = ctx.plan.closed_loop
     robot = ClosedLoopConfig().robot
-    sim = replace(robot.sim, seed=c.city_seed, timeout_s=c.max_time_s)
+    sim = replace(robot.sim, timeout_s=c.max_time_s)
     robot = replace(robot, cruise_speed_mps=c.cruise_speed_mps, sim=sim)
     return build(
         ClosedLoopConfig,
@@ -36,6 +36,7 @@ def closed_loop_config(ctx: Context):
         scenarios=tuple(c.scenarios),
         planners=("policy", "straight"),
         gps_noise=tuple(c.gps_sigma_m),
+        city_seeds=(c.city_seed,),
         robot=robot,
         plan_hz=c.plan_hz,
     )
@@ -98,7 +99,7 @@ def closed_loop_commands(ctx: Context) -> list[list[str]]:
         episodes=cfg.episodes,
         scenarios=cfg.scenarios,
         gps_noise=cfg.gps_noise,
-        city_seed=cfg.robot.sim.seed,
+        city_seed=cfg.city_seeds,
         max_time=cfg.robot.sim.timeout_s or None,
         cruise_speed=cfg.robot.cruise_speed_mps,
         plan_hz=cfg.plan_hz,

@@ -1,18 +1,21 @@
 """The closed-loop benchmark: the runtime drives the simulated robot along seeded 50–100 m routes.
 
-Episode i of a run uses route kind `scenarios[i % len(scenarios)]` and seed `seed + i`, so every planner and GPS
-noise level sees the same routes, pedestrians and GPS noise draws. Groups follow the paper's real-world table
-(forward, left turn, right turn) and the critical scenarios (crossing, crowd, detour). Planners come from the
-registry (`citywalker.deploy.navigator.PLANNERS`): `policy` (the checkpoint through `Navigator`) and `straight`
-(walks straight at the sub-goal: the baseline).
+Episode i of a run uses route kind `scenarios[i % len(scenarios)]` and seed `seed + i` in each city of
+`city_seeds`, so every planner and GPS noise level sees the same routes, pedestrians and GPS noise draws. Groups
+follow the paper's real-world table (forward, left turn, right turn) and the critical scenarios (crossing, crowd,
+detour). Planners come from the registry (`citywalker.deploy.navigator.PLANNERS`): `policy` (the checkpoint
+through `Navigator`), `straight` (walks straight at the sub-goal: the floor) and `expert` (the simulator's
+ground-truth expert, waiting at red: the ceiling). A name with `+stop` (`policy+stop`) runs that planner with
+the red-light stop layer switched on (`citywalker.deploy.safety`), reported as a planner of its own.
 
 Per episode: outcome (the simulator's: success within 5 m of the goal, collision, off_walkable, timeout; plus
-`stopped_short` when the robot believed it had arrived but was not within 5 m), collisions, red-light
-crossings, time, path length / route length. Per group: success rate, collision rate, mean red-light crossings,
-mean time to goal and mean path-length ratio (both over successful episodes).
+`stopped_short` when the robot believed it had arrived but was not within 5 m), collisions, red-light crossings,
+the red phases met at the route's crossings and how many of them it stepped on at red, time, path length / route
+length, and for `+stop` planners the seconds the layer held the robot and how many of them were false stops.
+The report (`citywalker.deploy.closed_loop_report`) gives each rate with its 95 % interval.
 
 Outputs in `out_dir`: `episodes.jsonl` (one record per finished episode, so an interrupted run resumes where it
-stopped), `closed_loop.json` (config + summary), `closed_loop.md` (table), `closed_loop.png` (top-down plot), and
+stopped), `closed_loop.json` (config + summary), `closed_loop.md` (tables), `closed_loop.png` (top-down plot), and
 what produced them (`citywalker.provenance`): `identity.json` (the settings that change an episode) and
 `planner-<name>.json` (each planner, with its checkpoint's content digest). A re-run whose settings or checkpoint
 differ refuses to add to the folder, so one report never mixes two models' episodes.
@@ -29,16 +32,21 @@ from typing import Any
 
 import numpy as np
 
-from citywalker.atomic import atomic_path, atomic_write_json, atomic_write_text
+from citywalker.atomic import atomic_write_json, atomic_write_text
 from citywalker.config import ConfigError, to_dict
+from citywalker.deploy.closed_loop_report import headline_table, markdown_table, plot_episodes, summarise
 from citywalker.deploy.controller import Controller, ControllerConfig
-from citywalker.deploy.fusion import build_estimator
+from citywalker.deploy.fusion import POSITION_SOURCES, build_estimator
 from citywalker.deploy.navigator import PLANNERS, build_planner
 from citywalker.deploy.robot import SimRobot, SimRobotConfig
 from citywalker.deploy.route import Route, RouteTracker
+from citywalker.deploy.safety import RedLightStop, RedLightStopConfig
 from citywalker.provenance import Identity, claim, file_digest
 from citywalker.sim.config import SimConfig
 from citywalker.sim.planner import ROUTE_KINDS
+
+STOP_SUFFIX = "+stop"  # a planner name with this suffix runs with the red-light stop layer
+FALSE_STOP_M = 20.0  # a stop of the layer is false unless a red crossing of the route lies this close (truth)
 
 
 def _closed_loop_sim() -> SimConfig:
@@ -50,22 +58,30 @@ def _closed_loop_robot() -> SimRobotConfig:
     return SimRobotConfig(sim=_closed_loop_sim())
 
 
+def base_planner(name: str) -> str:
+    """The registered planner of a run's planner name (`policy+stop` → `policy`)."""
+    return name.removesuffix(STOP_SUFFIX)
+
+
 @dataclass
 class ClosedLoopConfig:
     """Attributes:
-    episodes: episodes per planner and GPS noise level (route kinds taken in turn).
+    episodes: episodes per planner, GPS noise level and city (route kinds taken in turn).
     scenarios: route kinds (`citywalker.sim.planner.ROUTE_KINDS`), in the order episodes cycle through them.
-    planners: registered planner names (`citywalker.deploy.navigator.PLANNERS`: `policy`, `straight`, …).
+    planners: registered planner names (`citywalker.deploy.navigator.PLANNERS`: `policy`, `straight`, `expert`,
+        …), each optionally with `+stop`: the same planner with the red-light stop layer.
     gps_noise: GPS noise levels: per-axis σ (m) of the white noise; each level scales the robot's GPS model
         (`robot.sim.gps`: white σ and drifting-bias σ) to this σ, keeping their ratio; 0 = perfect GPS.
-    position_source: `gps`, `odometry` or `fused` (Kalman filter of both).
+    position_source: `gps`, `odometry`, `fused` (Kalman filter of both) or `matched` (the filter with the GPS
+        bias in its state, map-matched onto the route: `citywalker.deploy.fusion`).
     start_known: odometry / fused start at the route's first waypoint (the robot is placed there), not the
         first GPS fix.
-    seed: first episode seed; the city is `robot.sim.seed`.
+    seed: first episode seed.
+    city_seeds: the simulated cities; each replaces `robot.sim.seed` in turn, and every city runs all episodes.
     robot: the simulated robot — cruise speed (with a policy's label rate, its step length), speed limits — and
-        its city, crowd and sensors (`robot.sim`: seed, pedestrians, control rate, time limit, compass, odometry).
+        its city, crowd and sensors (`robot.sim`: pedestrians, control rate, time limit, compass, odometry).
     plan_hz: how often the policy re-plans (0 = every control step; the simulator steps at `robot.sim.control_hz`).
-    plot_episodes: how many episodes (per planner, first noise level) go into the plot.
+    plot_episodes: how many episodes (per planner, first noise level and city) go into the plot.
     subgoal_arrival_m: metres; a predicted arrival moves the policy on from a sub-goal before the last only this
         close to it (`RouteTracker.subgoal_arrival_radius`). The baseline has no arrival prediction and moves on
         at 1.5 m either way.
@@ -76,6 +92,7 @@ class ClosedLoopConfig:
         are dropped (`Route.simplified`; 0 keeps all). The simulator puts one every 10 m.
     target_lookahead_m: metres; both planners head for the point this far ahead along the leg to the sub-goal
         (`RouteTracker.target_lookahead_m`; 0 = the sub-goal itself).
+    red_light_stop: the stop layer's settings (`+stop` planners).
     """
 
     episodes: int = 12
@@ -85,6 +102,7 @@ class ClosedLoopConfig:
     position_source: str = "fused"
     start_known: bool = True
     seed: int = 0
+    city_seeds: tuple[int, ...] = (0,)
     robot: SimRobotConfig = field(default_factory=_closed_loop_robot)
     plan_hz: float = 0.0
     plot_episodes: int = 4
@@ -92,6 +110,7 @@ class ClosedLoopConfig:
     goal_arrival_m: float = 2.5
     route_simplify_m: float = 0.0
     target_lookahead_m: float = 0.0
+    red_light_stop: RedLightStopConfig = field(default_factory=RedLightStopConfig)
 
     def validate(self) -> None:
         if self.episodes < 1:
@@ -100,34 +119,40 @@ class ClosedLoopConfig:
         if bad or not self.scenarios:
             raise ConfigError(f"unknown route kind(s) {bad}; choose from {list(ROUTE_KINDS)}")
         known = PLANNERS.names()
-        bad = [p for p in self.planners if p not in known]
+        bad = [p for p in self.planners if base_planner(p) not in known]
         if bad or not self.planners:
-            raise ConfigError(f"unknown planner(s) {bad}; choose from {known}")
+            raise ConfigError(f"unknown planner(s) {bad}; choose from {known}, each optionally with {STOP_SUFFIX}")
         if any(s < 0 for s in self.gps_noise) or not self.gps_noise:
             raise ConfigError("gps_noise levels must be ≥ 0")
-        if self.position_source not in ("gps", "odometry", "fused"):
-            raise ConfigError("position_source must be gps, odometry or fused")
+        if self.position_source not in POSITION_SOURCES:
+            raise ConfigError(f"position_source must be one of {', '.join(POSITION_SOURCES)}")
         if self.route_simplify_m < 0 or self.target_lookahead_m < 0:
             raise ConfigError("route_simplify_m and target_lookahead_m must be ≥ 0")
+        if not self.city_seeds or len(set(self.city_seeds)) != len(self.city_seeds):
+            raise ConfigError("city_seeds must name one or more different cities")
+        self.red_light_stop.validate()
 
-    def robot_at(self, gps_noise: float) -> SimRobotConfig:
-        """The robot with its GPS model scaled to white-noise σ = `gps_noise` (bias σ in the same ratio)."""
+    def robot_at(self, gps_noise: float, city: int) -> SimRobotConfig:
+        """The robot in `city` with its GPS model scaled to white-noise σ = `gps_noise` (bias σ in the same ratio)."""
         gps = self.robot.sim.gps
         ratio = gps.bias_sigma_m / gps.sigma_m if gps.sigma_m > 0 else 0.0
         scaled = dataclasses.replace(gps, sigma_m=gps_noise, bias_sigma_m=ratio * gps_noise)
-        return dataclasses.replace(self.robot, sim=dataclasses.replace(self.robot.sim, gps=scaled))
+        return dataclasses.replace(self.robot, sim=dataclasses.replace(self.robot.sim, gps=scaled, seed=int(city)))
 
     def episode_settings(self) -> dict[str, Any]:
         """What changes an episode's outcome besides its planner: the run's identity (`citywalker.provenance`)."""
         keep = ("position_source", "start_known", "robot", "plan_hz", "subgoal_arrival_m", "goal_arrival_m")
-        keep += ("route_simplify_m", "target_lookahead_m")
+        keep += ("route_simplify_m", "target_lookahead_m", "red_light_stop")
         return {k: to_dict(getattr(self, k)) for k in keep}
 
 
 @dataclass
 class EpisodeResult:
     """One finished episode; `collided_with` what the first collision hit (building, pedestrian, a prop kind);
-    `trajectory` (N, 3) t, east, north (truth) and `estimate` (N, 2) the robot's belief."""
+    `red_light_encounters` the red phases met at the route's crossings, `red_light_violations` how many of those
+    it stepped on at red, `red_wait_s` the seconds it stood at those curbs while red; `guard_stop_s` /
+    `guard_false_stop_s` the seconds the stop layer held it, and of those the false stops; `trajectory` (N, 3)
+    t, east, north (truth) and `estimate` (N, 2) the robot's belief."""
 
     planner: str
     gps_noise: float
@@ -144,23 +169,36 @@ class EpisodeResult:
     wall_s: float
     rejected_arrivals: int
     collided_with: str | None = None
+    city: int = 0
+    red_light_encounters: int = 0
+    red_light_violations: int = 0
+    red_wait_s: float = 0.0
+    guard_stop_s: float = 0.0
+    guard_false_stop_s: float = 0.0
     route: list[list[float]] = field(default_factory=list)
     trajectory: list[list[float]] = field(default_factory=list)
     estimate: list[list[float]] = field(default_factory=list)
 
     @property
     def key(self) -> tuple:
-        return (self.planner, float(self.gps_noise), self.scenario, int(self.seed))
+        return (self.planner, float(self.gps_noise), int(self.city), self.scenario, int(self.seed))
 
 
 def run_episode(
-    robot: SimRobot, planner, cfg: ClosedLoopConfig, name: str, noise: float, scenario: str, seed: int
+    robot: SimRobot,
+    planner,
+    cfg: ClosedLoopConfig,
+    name: str,
+    noise: float,
+    scenario: str,
+    seed: int,
+    guard: RedLightStop | None = None,
 ) -> EpisodeResult:
-    """Drive one episode to its end; returns an `EpisodeResult`."""
+    """Drive one episode to its end (with the red-light stop layer when `guard` is given); an `EpisodeResult`."""
     from citywalker.deploy.runtime import Runtime
 
     t0 = time.perf_counter()
-    robot.reset(seed=seed, scenario=scenario)
+    robot.reset(seed=seed, scenario=scenario, walk_speed=cfg.robot.cruise_speed_mps)
     route = Route.from_latlon(robot.route, robot.geo)
     if cfg.route_simplify_m > 0:
         route = route.simplified(cfg.route_simplify_m)
@@ -170,18 +208,32 @@ def run_episode(
         subgoal_arrival_radius=cfg.subgoal_arrival_m,
         target_lookahead_m=cfg.target_lookahead_m or None,
     )
-    kwargs = {"start": tuple(route.local[0])} if cfg.start_known and cfg.position_source != "gps" else {}
+    kwargs: dict[str, Any] = {}
+    if cfg.start_known and cfg.position_source != "gps":
+        kwargs["start"] = tuple(route.local[0])
+    if cfg.position_source == "matched":
+        kwargs["route"] = route.local
     estimator = build_estimator(cfg.position_source, robot.geo, **kwargs)
+    if hasattr(planner, "bind"):  # a privileged planner (the expert) reads the episode's truth
+        planner.bind(robot)
     planner.reset()
+    if guard is not None:
+        guard.reset()
     step_length = getattr(planner, "step_length", cfg.robot.cruise_speed_mps)
     r = cfg.robot
     controller = Controller(ControllerConfig(max_v=r.max_v, max_omega=r.max_omega, lookahead=min(1.0, step_length)))
-    runtime = Runtime(robot, planner, estimator, tracker, controller, plan_hz=cfg.plan_hz or None)
-    estimate, steps = [], 0
+    runtime = Runtime(robot, planner, estimator, tracker, controller, plan_hz=cfg.plan_hz or None, guard=guard)
+    period = 1.0 / cfg.robot.sim.control_hz
+    estimate, steps, held, false_held = [], 0, 0.0, 0.0
     while not robot.done and not tracker.done:
+        if guard is not None:
+            red_near = robot.env.red_crossing_near(FALSE_STOP_M)  # the truth, before the step moves the robot
         step = runtime.step()
         steps += 1
         estimate.append([np.nan, np.nan] if step.pose is None else [step.pose.east, step.pose.north])
+        if step.status == "red_light":
+            held += period
+            false_held += 0.0 if red_near else period
     ep = robot.env.episode
     outcome = ep.outcome or ("stopped_short" if tracker.done else "timeout")
     traj = np.asarray(ep.trajectory)
@@ -202,95 +254,16 @@ def run_episode(
         wall_s=time.perf_counter() - t0,
         rejected_arrivals=tracker.rejected_arrivals,
         collided_with=ep.collisions[0]["with"] if ep.collisions else None,
+        city=int(robot.env.cfg.seed),
+        red_light_encounters=int(ep.red_light_encounters),
+        red_light_violations=sum(p["entered_on"] == "red" for p in ep.red_phases),
+        red_wait_s=float(sum(p["waited_s"] for p in ep.red_phases)),
+        guard_stop_s=round(held, 3),
+        guard_false_stop_s=round(false_held, 3),
         route=route.local.round(3).tolist(),
         trajectory=traj[:, :3].round(3).tolist(),
         estimate=np.asarray(estimate).round(3).tolist(),
     )
-
-
-def summarise(results: list[EpisodeResult]) -> list[dict[str, Any]]:
-    """One row per (planner, GPS noise, group); groups: each scenario and `all`."""
-    rows = []
-    order = list(dict.fromkeys(r.planner for r in results))
-    keys = sorted({(r.planner, r.gps_noise) for r in results}, key=lambda k: (order.index(k[0]), k[1]))
-    for planner, noise in keys:
-        mine = [r for r in results if r.planner == planner and r.gps_noise == noise]
-        groups = [s for s in ROUTE_KINDS if any(r.scenario == s for r in mine)] + ["all"]
-        for g in groups:
-            rs = [r for r in mine if g in ("all", r.scenario)]
-            ok = [r for r in rs if r.outcome == "success"]
-            rows.append(
-                {
-                    "planner": planner,
-                    "gps_noise": noise,
-                    "group": g,
-                    "episodes": len(rs),
-                    "success_rate": len(ok) / len(rs),
-                    "collision_rate": sum(r.collisions > 0 for r in rs) / len(rs),
-                    "red_light_crossings": float(np.mean([r.red_light_crossings for r in rs])),
-                    "time_to_goal": float(np.mean([r.time for r in ok])) if ok else None,
-                    "path_length_ratio": float(np.mean([r.path_length / r.route_length for r in ok])) if ok else None,
-                    "steps_per_s": sum(r.steps for r in rs) / max(1e-9, sum(r.wall_s for r in rs)),
-                    "outcomes": {o: sum(r.outcome == o for r in rs) for o in sorted({r.outcome for r in rs})},
-                    "collided_with": {
-                        w: sum(r.collided_with == w for r in rs) for w in sorted({r.collided_with for r in rs} - {None})
-                    },
-                }
-            )
-    return rows
-
-
-def markdown_table(rows: list[dict[str, Any]]) -> str:
-    cols = ["planner", "GPS σ (m)", "group", "episodes", "success", "collisions", "red lights / ep"]
-    cols += ["time to goal (s)", "path / route"]
-    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    for r in rows:
-        t = "—" if r["time_to_goal"] is None else f"{r['time_to_goal']:.1f}"
-        p = "—" if r["path_length_ratio"] is None else f"{r['path_length_ratio']:.2f}"
-        lines.append(
-            f"| {r['planner']} | {r['gps_noise']:g} | {r['group']} | {r['episodes']} | {100 * r['success_rate']:.0f} % "
-            f"| {100 * r['collision_rate']:.0f} % | {r['red_light_crossings']:.2f} | {t} | {p} |"
-        )
-    return "\n".join(lines) + "\n"
-
-
-def plot_episodes(world, results: list[EpisodeResult], path: Path) -> None:
-    """Top-down view: sidewalks and buildings, the route, the true path (solid) and the robot's belief (dotted)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.patches import Rectangle
-
-    n = len(results)
-    fig, axes = plt.subplots(1, n, figsize=(4.2 * n, 4.6), squeeze=False)
-    colours = {"success": "tab:green", "collision": "tab:red", "off_walkable": "tab:orange"}
-    for ax, r in zip(axes[0], results, strict=True):
-        for b in world.blocks:
-            c, lot = b.rect, b.lot
-            ax.add_patch(Rectangle((c.x0, c.y0), c.x1 - c.x0, c.y1 - c.y0, color="0.85", lw=0))
-            ax.add_patch(Rectangle((lot.x0, lot.y0), lot.x1 - lot.x0, lot.y1 - lot.y0, color="0.55", lw=0))
-        route, traj = np.asarray(r.route), np.asarray(r.trajectory)
-        est = np.asarray(r.estimate) if r.estimate else np.zeros((0, 2))
-        ax.plot(route[:, 0], route[:, 1], "o--", color="tab:blue", ms=3, lw=1, label="route")
-        ax.plot(traj[:, 1], traj[:, 2], "-", color=colours.get(r.outcome, "k"), lw=2, label=f"robot ({r.outcome})")
-        if len(est):
-            ax.plot(est[:, 0], est[:, 1], ":", color="k", lw=1, label="estimate")
-        pts = np.vstack([route, traj[:, 1:3]])
-        lo, hi = pts.min(0) - 12, pts.max(0) + 12
-        side = max(hi - lo)
-        mid = (lo + hi) / 2
-        ax.set_xlim(mid[0] - side / 2, mid[0] + side / 2)
-        ax.set_ylim(mid[1] - side / 2, mid[1] + side / 2)
-        ax.set_aspect("equal")
-        ax.set_title(f"{r.planner} · {r.scenario} · seed {r.seed}", fontsize=9)
-        ax.set_xlabel("east (m)")
-        ax.legend(fontsize=7, loc="best")
-    axes[0][0].set_ylabel("north (m)")
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=90)
-    plt.close(fig)
 
 
 def load_done(path: Path) -> dict[tuple, EpisodeResult]:
@@ -307,68 +280,82 @@ def load_done(path: Path) -> dict[tuple, EpisodeResult]:
 
 
 def run_closed_loop(cfg: ClosedLoopConfig, checkpoint: str | Path | None, out_dir: str | Path, progress: bool = True):
-    """Run every (planner, noise level, episode) not yet in `out_dir/episodes.jsonl`; write the reports.
+    """Run every (city, noise level, episode, planner) not yet in `out_dir/episodes.jsonl`; write the reports.
     Returns the summary rows."""
     from tqdm import tqdm
 
     cfg.validate()
     out = Path(out_dir)
-    if "policy" in cfg.planners and checkpoint is None:
-        raise ConfigError("the policy planner needs a checkpoint (or run only the straight baseline)")
+    if any(base_planner(p) == "policy" for p in cfg.planners) and checkpoint is None:
+        raise ConfigError("the policy planner needs a checkpoint (or run only the straight and expert planners)")
     hint = "use another --out (or delete it) to run these settings"
     out.mkdir(parents=True, exist_ok=True)
     claim(out / "identity.json", Identity("closed-loop run", cfg.episode_settings()), hint)
     planners: dict[str, Any] = {}
     for name in cfg.planners:
-        options = {"checkpoint": str(checkpoint)} if name == "policy" else {}
-        inputs = {"checkpoint": file_digest(checkpoint)} if name == "policy" else {}
+        base = base_planner(name)
+        options = {"checkpoint": str(checkpoint)} if base == "policy" else {}
+        inputs = {"checkpoint": file_digest(checkpoint)} if base == "policy" else {}
         claim(out / f"planner-{name}.json", Identity(f"{name} planner", {"name": name}, inputs), hint)
-        planners[name] = build_planner(name, options, cfg.robot)
+        planners[name] = build_planner(base, options, cfg.robot)
     jobs = [
-        (noise, name, cfg.scenarios[i % len(cfg.scenarios)], cfg.seed + i)
+        (city, noise, name, cfg.scenarios[i % len(cfg.scenarios)], cfg.seed + i)
+        for city in cfg.city_seeds
         for noise in cfg.gps_noise
         for i in range(cfg.episodes)
         for name in cfg.planners
     ]
     log_path = out / "episodes.jsonl"
     done = load_done(log_path)
-    todo = [j for j in jobs if (j[1], float(j[0]), j[2], j[3]) not in done]
+
+    def key(job: tuple) -> tuple:
+        city, noise, name, scenario, seed = job
+        return (name, float(noise), int(city), scenario, int(seed))
+
+    todo = [j for j in jobs if key(j) not in done]
     world = None
     bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), desc="closed-loop", unit="ep", disable=not progress)
     with open(log_path, "a") as log:
-        for noise in cfg.gps_noise:
-            mine = [j for j in todo if j[0] == noise]
-            if not mine:
-                continue
-            robot = SimRobot.create(cfg.robot_at(noise))
-            world = robot.env.world
-            try:
-                for _, name, scenario, seed in mine:
-                    r = run_episode(robot, planners[name], cfg, name, noise, scenario, seed)
-                    done[r.key] = r
-                    log.write(json.dumps(r.__dict__) + "\n")
-                    log.flush()
-                    bar.set_postfix_str(f"{name} {scenario} {r.outcome}")
-                    bar.update()
-            finally:
-                robot.env.close()
+        for city in cfg.city_seeds:
+            for noise in cfg.gps_noise:
+                mine = [j for j in todo if j[0] == city and j[1] == noise]
+                if not mine:
+                    continue
+                robot = SimRobot.create(cfg.robot_at(noise, city))
+                if city == cfg.city_seeds[0]:
+                    world = robot.env.world
+                stops = any(n.endswith(STOP_SUFFIX) for n in cfg.planners)
+                guard = RedLightStop(cfg.red_light_stop, robot.env.intrinsics) if stops else None
+                try:
+                    for _, _, name, scenario, seed in mine:
+                        g = guard if name.endswith(STOP_SUFFIX) else None
+                        r = run_episode(robot, planners[name], cfg, name, noise, scenario, seed, guard=g)
+                        done[r.key] = r
+                        log.write(json.dumps(r.__dict__) + "\n")
+                        log.flush()
+                        bar.set_postfix_str(f"{name} {scenario} {r.outcome}")
+                        bar.update()
+                finally:
+                    robot.env.close()
     bar.close()
-    results = [done[(name, float(noise), sc, seed)] for noise, name, sc, seed in jobs]
+    results = [done[key(j)] for j in jobs]
     rows = summarise(results)
     report = {"config": to_dict(cfg), "checkpoint": None if checkpoint is None else str(checkpoint), "summary": rows}
     atomic_write_json(out / "closed_loop.json", report)
     note = (
-        f"Closed loop: {cfg.episodes} episodes per planner and GPS level, position from `{cfg.position_source}`, "
-        f"{cfg.robot.sim.pedestrians} pedestrians, city seed {cfg.robot.sim.seed}. Time to goal and path/route over "
-        "successes.\n\n"
+        f"Closed loop: {cfg.episodes} episodes per planner, GPS level and city (cities "
+        f"{', '.join(map(str, cfg.city_seeds))}), position from `{cfg.position_source}`, "
+        f"{cfg.robot.sim.pedestrians} pedestrians. Shares with their 95 % intervals (Wilson; contacts per km: "
+        "exact Poisson); crossed on red: of the episodes that met a red phase at a crossing of their route. Time "
+        "to goal and path/route over successes.\n\n"
     )
-    atomic_write_text(out / "closed_loop.md", note + markdown_table(rows))
+    atomic_write_text(out / "closed_loop.md", note + headline_table(rows) + "\n" + markdown_table(rows))
     if cfg.plot_episodes > 0:
         if world is None:
             from citywalker.sim.world import World
 
-            world = World.generate(cfg.robot.sim.city, cfg.robot.sim.seed)
-        first = [r for r in results if r.gps_noise == cfg.gps_noise[0]]
+            world = World.generate(cfg.robot.sim.city, cfg.city_seeds[0])
+        first = [r for r in results if r.gps_noise == cfg.gps_noise[0] and r.city == cfg.city_seeds[0]]
         picked = [r for name in cfg.planners for r in [x for x in first if x.planner == name][: cfg.plot_episodes]]
         plot_episodes(world, picked, out / "closed_loop.png")
     return rows

@@ -13,6 +13,18 @@ odometry frame to the world (world heading = odometry heading + b):
 Between fixes the position follows odometry, so the short-term history the policy sees is as smooth as odometry
 while the long-term position is anchored by GPS.
 
+A phone's error is not white: most of it drifts slowly (multipath, the atmosphere), and a filter that takes each
+fix as independent follows that drift within tens of seconds — the robot then walks the error into the curb strip.
+With `FusionConfig.gps_bias_tau_s` > 0 the filter carries the slow part in its state (s = east, north, b, β_east,
+β_north; β a first-order Gauss–Markov process with that correlation time holding `gps_bias_share` of a fix's
+variance), so odometry, not the drift, decides where the robot is between what the fixes agree on.
+
+`MapMatchedEstimator` (`matched`) is that filter held to the route, as a navigation app snaps its position onto
+the road: after each fix a pseudo-measurement says the robot is on the route's walk — its offset across the
+route's nearest leg (searched near its last place along the route, so a corner does not jump it onto the next
+leg) is 0 with σ `corridor_sigma` metres. Sideways, the estimate then rests on the route and odometry; along the
+route, the fixes still place it, and each corner corrects the along-route error of the leg before.
+
 Angles: headings are radians measured from north (world +y) towards east (+x), i.e. the agent-frame convention
 (clockwise seen from above); the compass uses the same. Odometry poses are (x, y, heading) in the odometry's own
 frame with the same conventions.
@@ -26,7 +38,7 @@ from typing import Protocol
 
 import numpy as np
 
-from citywalker.geometry import GeoReference, heading_from_east_north, wrap_angle
+from citywalker.geometry import GeoReference, heading_from_east_north, polyline_nearest, wrap_angle
 
 
 @dataclass(frozen=True)
@@ -173,6 +185,9 @@ class FusionConfig:
     compass_sigma: radians, σ of a compass reading.
     gate: χ² threshold (2 degrees of freedom) above which a fix is treated as an outlier.
     max_rejections: consecutive outliers after which a fix is accepted anyway.
+    gps_bias_tau_s: seconds, correlation time of the fixes' slowly drifting error, carried in the state
+        (0 = the fixes' errors are independent).
+    gps_bias_share: share of a fix's variance that drifts slowly (with `gps_bias_tau_s` > 0); the rest is white.
     """
 
     odometry_noise: float = 0.03
@@ -184,10 +199,22 @@ class FusionConfig:
     compass_sigma: float = math.radians(10.0)
     gate: float = 13.8
     max_rejections: int = 5
+    gps_bias_tau_s: float = 0.0
+    gps_bias_share: float = 0.4
+
+    def __post_init__(self) -> None:
+        if self.gps_bias_tau_s < 0 or not 0 < self.gps_bias_share < 1:
+            raise ValueError("FusionConfig: gps_bias_tau_s must be ≥ 0 and gps_bias_share in (0, 1)")
+
+    @property
+    def biased(self) -> bool:
+        """Whether the filter carries the fixes' drifting error in its state."""
+        return self.gps_bias_tau_s > 0
 
 
 class FusedEstimator:
-    """Extended Kalman filter over s = (east, north, b): odometry predicts, GPS and compass correct.
+    """Extended Kalman filter over s = (east, north, b), and (β_east, β_north) with a drifting GPS error:
+    odometry predicts, GPS and compass correct.
 
     Starts at the first GPS fix, or at `start` (metres east, north) with σ `start_sigma` when the robot is known
     to stand there (e.g. placed at the route's first waypoint); fixes then refine it like any other.
@@ -206,7 +233,9 @@ class FusedEstimator:
         self.start_sigma = start_sigma
         self.fixes = _NewFixes()
         self.s: np.ndarray | None = None
-        self.P = np.zeros((3, 3))
+        self.n = 5 if self.config.biased else 3
+        self.P = np.zeros((self.n, self.n))
+        self.fix_var = self.config.default_gps_sigma**2  # variance of the latest fix: sets the drift's size
         self.last_odo: np.ndarray | None = None
         self.last_t: float | None = None
         self.rejections = 0
@@ -225,12 +254,16 @@ class FusedEstimator:
                 b, pb = wrap_angle(sensors.compass - odo[2]), c.compass_sigma**2
             else:
                 b, pb = 0.0, math.pi**2
+            if fix is not None:
+                self.fix_var = fix_sigma(fix, c.accuracy_to_sigma, c.default_gps_sigma, c.gps_floor) ** 2
+            drift = [c.gps_bias_share * self.fix_var] * 2 if c.biased else []
             if self.start is not None:
                 self.s, sigma = np.array([*self.start, b]), self.start_sigma
             else:
-                sigma = fix_sigma(fix, c.accuracy_to_sigma, c.default_gps_sigma, c.gps_floor)
+                sigma = math.sqrt(self.fix_var)
                 self.s, fix = np.array([*self.geo.to_local(fix.lat, fix.lon), b]), None
-            self.P = np.diag([sigma**2, sigma**2, pb])
+            self.s = np.concatenate([self.s, np.zeros(len(drift))])
+            self.P = np.diag([sigma**2, sigma**2, pb, *drift])
             self.last_odo, self.last_t = odo, sensors.t
             if fix is not None:
                 self._gps(fix)
@@ -252,20 +285,29 @@ class FusedEstimator:
         dt = max(0.0, t - self.last_t)
         self.last_odo, self.last_t = odo, t
         self.s[:2] += d
-        F = np.eye(3)
+        F = np.eye(self.n)
         F[0, 2], F[1, 2] = d[1], -d[0]  # ∂(rotated d)/∂b
         q_pos = (c.odometry_noise * dist) ** 2 + c.odometry_floor**2
-        Q = np.diag([q_pos, q_pos, c.bias_drift**2 * dt])
-        self.P = F @ self.P @ F.T + Q
+        q = [q_pos, q_pos, c.bias_drift**2 * dt]
+        if c.biased:  # β decays towards 0 and is renewed, keeping its stationary variance
+            phi = math.exp(-dt / c.gps_bias_tau_s)
+            F[3, 3] = F[4, 4] = phi
+            self.s[3:] *= phi
+            q += [c.gps_bias_share * self.fix_var * (1.0 - phi**2)] * 2
+        self.P = F @ self.P @ F.T + np.diag(q)
 
     def _gps(self, fix: GpsFixLike) -> None:
         c = self.config
         sigma = fix_sigma(fix, c.accuracy_to_sigma, c.default_gps_sigma, c.gps_floor)
+        self.fix_var = sigma**2
+        white = sigma**2 * (1.0 - c.gps_bias_share) if c.biased else sigma**2
         z = self.geo.to_local(fix.lat, fix.lon)
-        H = np.zeros((2, 3))
+        H = np.zeros((2, self.n))
         H[0, 0] = H[1, 1] = 1.0
-        y = z - self.s[:2]
-        S = self.P[:2, :2] + np.eye(2) * sigma**2
+        if c.biased:
+            H[0, 3] = H[1, 4] = 1.0  # a fix sees position + drift
+        y = z - H @ self.s
+        S = H @ self.P @ H.T + np.eye(2) * white
         nis = float(y @ np.linalg.solve(S, y))
         if nis > c.gate:
             self.outliers += 1
@@ -274,16 +316,20 @@ class FusedEstimator:
                 return
             # the jump persists: the robot really is elsewhere (e.g. odometry slipped) — re-anchor at the fix
             self.rejections = 0
-            self.s[:2] = z
+            self.s[:2] = z - (self.s[3:] if c.biased else 0.0)
             self.P[:2, :] = 0.0
             self.P[:, :2] = 0.0
-            self.P[0, 0] = self.P[1, 1] = sigma**2
+            self.P[0, 0] = self.P[1, 1] = white
             return
         self.rejections = 0
+        self._correct(H, y, S)
+
+    def _correct(self, H: np.ndarray, y: np.ndarray, S: np.ndarray) -> None:
+        """The Kalman update for a linear measurement: H (m, n), innovation y (m,), its covariance S (m, m)."""
         K = self.P @ H.T @ np.linalg.inv(S)
         self.s = self.s + K @ y
         self.s[2] = wrap_angle(self.s[2])
-        self.P = (np.eye(3) - K @ H) @ self.P
+        self.P = (np.eye(self.n) - K @ H) @ self.P
 
     def _compass(self, compass: float, odo_heading: float) -> None:
         y = wrap_angle(compass - odo_heading - self.s[2])
@@ -294,11 +340,55 @@ class FusedEstimator:
         self.P = self.P - np.outer(K, self.P[2, :])
 
 
-ESTIMATORS = {"gps": GpsEstimator, "odometry": OdometryEstimator, "fused": FusedEstimator}
+class MapMatchedEstimator(FusedEstimator):
+    """`FusedEstimator` (by default with the drifting GPS error in its state, τ 60 s) held to `route` (N, 2)
+    metres east, north: after each fix its offset across the route is corrected towards 0 with σ
+    `corridor_sigma` (see the module docstring)."""
+
+    def __init__(
+        self,
+        geo: GeoReference,
+        route: np.ndarray,
+        config: FusionConfig | None = None,
+        start: tuple[float, float] | None = None,
+        start_sigma: float = 0.5,
+        corridor_sigma: float = 1.0,
+        window_m: float = 10.0,
+    ):
+        super().__init__(geo, config or FusionConfig(gps_bias_tau_s=60.0), start, start_sigma)
+        self.route = np.asarray(route, dtype=np.float64).reshape(-1, 2)
+        if len(self.route) < 2 or not corridor_sigma > 0:
+            raise ValueError("MapMatchedEstimator: the route needs ≥ 2 points and corridor_sigma must be > 0")
+        self.corridor_sigma, self.window_m = float(corridor_sigma), float(window_m)
+        self.along: float | None = None
+
+    def update(self, sensors: Sensors) -> Pose | None:
+        before = self.fixes.last_t
+        pose = super().update(sensors)
+        if pose is None or (self.fixes.last_t == before and self.along is not None):
+            return pose
+        foot, _, self.along, tangent = polyline_nearest(self.route, self.s[:2], self.along, self.window_m)
+        normal = np.array([-tangent[1], tangent[0]])
+        H = np.zeros((1, self.n))
+        H[0, :2] = normal
+        y = np.array([-float(normal @ (self.s[:2] - foot))])
+        S = H @ self.P @ H.T + self.corridor_sigma**2
+        self._correct(H, y, S)
+        return self.pose(sensors.t, float(sensors.odometry[2]))
+
+
+ESTIMATORS = {
+    "gps": GpsEstimator,
+    "odometry": OdometryEstimator,
+    "fused": FusedEstimator,
+    "matched": MapMatchedEstimator,
+}
+POSITION_SOURCES = tuple(ESTIMATORS)
 
 
 def build_estimator(name: str, geo: GeoReference, **kwargs) -> Estimator:
-    """`gps` | `odometry` | `fused` → an estimator around `geo` (kwargs: see each class; `start` for the last two)."""
+    """`gps` | `odometry` | `fused` | `matched` → an estimator around `geo` (kwargs: see each class; `start` for
+    the last three, `route` (N, 2) metres for `matched`)."""
     if name not in ESTIMATORS:
         raise KeyError(f"unknown position source {name!r}; known: {sorted(ESTIMATORS)}")
     return ESTIMATORS[name](geo, **kwargs)

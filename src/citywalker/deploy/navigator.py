@@ -16,8 +16,9 @@ producing silent garbage.
 
 `StraightPlanner` has the same interface and walks straight at the sub-goal: the closed-loop baseline.
 
-Planners are registered by name (`PLANNERS`: `policy`, `straight`; other packages add theirs through the entry
-point group `citywalker.planners`) and built for a robot: `build_planner("policy", {"checkpoint": PATH}, robot)`.
+Planners are registered by name (`PLANNERS`: `policy`, `straight`, and `expert` — the simulator's ground-truth
+ceiling, `citywalker.deploy.expert`; other packages add theirs through the entry point group
+`citywalker.planners`) and built for a robot: `build_planner("policy", {"checkpoint": PATH}, robot)`.
 """
 
 from __future__ import annotations
@@ -284,7 +285,9 @@ class StraightPlannerConfig:
     max_pose_age_s: float = 3.0
 
 
-PLANNERS: Registry[Planner] = Registry("planner", "citywalker.planners", ["citywalker.deploy.navigator"])
+PLANNERS: Registry[Planner] = Registry(
+    "planner", "citywalker.planners", ["citywalker.deploy.navigator", "citywalker.deploy.expert"]
+)
 
 
 @PLANNERS.register("policy", config=PolicyPlannerConfig)

@@ -277,6 +277,10 @@ class RouteTracker:
         ahead = max(along, 0.0) + self.target_lookahead_m
         return goal if ahead >= length else start + leg * (ahead / length)
 
+    def ahead(self) -> np.ndarray:
+        """(K, 2) the route still to walk: from the waypoint before the current sub-goal to the goal."""
+        return self.waypoints[max(self.index - 1, 0) :]
+
     def distance(self, position: np.ndarray) -> float:
         """Metres from `position` (east, north) to the current sub-goal."""
         return float(np.linalg.norm(np.asarray(position, dtype=np.float64) - self.goal))

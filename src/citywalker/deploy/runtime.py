@@ -3,12 +3,14 @@ control → command. The same loop drives a real robot and the simulator.
 
 The planner may run slower than the controller (`plan_hz`): between plans the latest waypoints are carried over
 into the robot's current agent frame, and the controller's frame timeout applies to the age of the frame the plan
-was made from. Bad or stale input never crashes the loop: the robot is stopped and the step says why.
+was made from. Bad or stale input never crashes the loop: the robot is stopped and the step says why. A `guard`
+(`citywalker.deploy.safety.RedLightStop`) may hold the robot whatever the plan says (status `red_light`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -19,12 +21,16 @@ from citywalker.deploy.robot import Robot
 from citywalker.deploy.route import RouteTracker
 from citywalker.geometry import to_agent_frame
 
+if TYPE_CHECKING:
+    from citywalker.deploy.safety import RedLightStop
+
 
 @dataclass(frozen=True)
 class Step:
     """What one control step did: the pose, the plan in use (new or carried over), the command and the
-    sub-goal index after the step. `status` is the command's status, `no_position` before a first fix, or
-    `stale_position: …` / `bad_input: …` (with the reason) when the planner refused its input."""
+    sub-goal index after the step. `status` is the command's status, `no_position` before a first fix,
+    `stale_position: …` / `bad_input: …` (with the reason) when the planner refused its input, or `red_light`
+    when the guard held the robot."""
 
     t: float
     pose: Pose | None
@@ -46,8 +52,10 @@ class Runtime:
         tracker: RouteTracker,
         controller: Controller | None = None,
         plan_hz: float | None = None,
+        guard: RedLightStop | None = None,
     ):
         self.robot, self.planner, self.estimator, self.tracker = robot, planner, estimator, tracker
+        self.guard = guard
         self.controller = controller or Controller()
         self.plan_period = 0.0 if not plan_hz else 1.0 / plan_hz
         self.plan: Plan | None = None
@@ -76,6 +84,9 @@ class Runtime:
         self.tracker.update(pose.xy, self.plan.arrival_prob if new_plan else None)
         if self.tracker.index != before:
             self._replan = True  # the plan aimed at the old sub-goal (still close by): re-plan next step
+        guarded = status is None and self.guard is not None and not self.tracker.done
+        if guarded and self.guard.stop(reading.frame_t, reading.frame, pose, self.tracker.ahead()):
+            status = stop = "red_light"
         if status is not None:
             command = Command(0.0, 0.0, stop)
         else:

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from citywalker.errors import MissingDependencyError
-from citywalker.sim.planner import Path, RoutePlanner
+from citywalker.sim.planner import Path, RoutePlanner, must_wait
 from citywalker.sim.renderer import PedestrianInstances
 from citywalker.sim.world import World
 
@@ -26,6 +26,7 @@ of two agents take half of the avoidance, but the robot is driven by its owner a
 the berth pedestrians overtaking from behind walked into its back and oncoming ones grazed it. The collision
 check of `citywalker.sim.env` keeps the true radius."""
 STRIDE_M = 1.45  # distance per full gait cycle (two steps)
+CLEAR_M = 2.0  # no pedestrian is spawned closer than this to the robot's start
 
 
 def _rvo():
@@ -104,8 +105,9 @@ class Crowd:
         self._used.append(agent)
         return agent
 
-    def spawn(self, rng: np.random.Generator, n: int) -> None:
-        """Add `n` pedestrians at random free places on the sidewalks, each with its own walk."""
+    def spawn(self, rng: np.random.Generator, n: int, clear_of: np.ndarray | None = None) -> None:
+        """Add `n` pedestrians at random free places on the sidewalks, each with its own walk; none closer than
+        `CLEAR_M` to the point `clear_of` (where the robot starts: a pedestrian born on it is no contact)."""
         nodes = list(self.planner.edges)
         added = 0
         tries = 0
@@ -117,11 +119,12 @@ class Crowd:
             pa, pb = self.planner.node_xy(a), self.planner.node_xy(b)
             f = float(rng.uniform(0.05, 0.95))
             p = pa + f * (pb - pa)
-            if self._spawn_at(rng, p, [a, b]):
+            if self._spawn_at(rng, p, [a, b], clear_of):
                 added += 1
 
-    def spawn_along(self, rng: np.random.Generator, path: Path, n: int) -> None:
-        """Add `n` pedestrians on the sidewalk stretches of `path` (a crowd where the robot goes)."""
+    def spawn_along(self, rng: np.random.Generator, path: Path, n: int, clear_of: np.ndarray | None = None) -> None:
+        """Add `n` pedestrians on the sidewalk stretches of `path` (a crowd where the robot goes); `clear_of` as
+        in `spawn`."""
         added = tries = 0
         while added < n and tries < n * 20:
             tries += 1
@@ -131,15 +134,19 @@ class Crowd:
                 continue
             if rng.random() < 0.5:
                 edge = (edge[1], edge[0])
-            if self._spawn_at(rng, p, list(edge)):
+            if self._spawn_at(rng, p, list(edge), clear_of):
                 added += 1
 
-    def _spawn_at(self, rng: np.random.Generator, p: np.ndarray, first_edge: list) -> bool:
+    def _spawn_at(
+        self, rng: np.random.Generator, p: np.ndarray, first_edge: list, clear_of: np.ndarray | None = None
+    ) -> bool:
         offset = float(rng.uniform(-1.3, 1.3))
         heading_edge = self.planner.node_xy(first_edge[1]) - self.planner.node_xy(first_edge[0])
         h = math.atan2(heading_edge[0], heading_edge[1])
         q = p + offset * np.array([math.cos(h), -math.sin(h)])
         if self.world.nearest_obstacle(q[0], q[1], PED_RADIUS + 0.05) is not None or not self.world.walkable(*q):
+            return False
+        if clear_of is not None and np.hypot(*(q - clear_of)) < CLEAR_M:
             return False
         if any(np.hypot(*(self.position(w) - q)) < 2 * PED_RADIUS + 0.1 for w in self.walkers[-200:]):
             return False
@@ -233,14 +240,7 @@ class Crowd:
         w.s = w.path.project(pos, w.s, window=4.0)
         if w.path.length - w.s < 15.0:
             self._extend(w, pos, rng)
-        w.waiting = False
-        for s_in, s_out, ci in w.path.crossings:
-            if -0.3 < s_in - w.s < 1.2:  # at the curb
-                cr = self.world.crossings[ci]
-                k, l = cr.intersection  # noqa: E741
-                need = (s_out - s_in) / w.speed + 1.0
-                if self.world.lights.green_left(k, l, cr.walk_axis, t) < need:
-                    w.waiting = True
+        w.waiting = must_wait(self.world, w.path, w.s, t, w.speed, near=(-0.3, 1.2))
         if w.waiting:
             self.sim.set_agent_pref_velocity(w.agent, (0.0, 0.0))
             return

@@ -4,8 +4,9 @@
 static obstacles on its path (construction zones, benches, trees) are avoided, with a `clearance` gap, by a
 lateral-offset profile planned once along the path (offsets change at most `SLOPE` metres per metre, so it
 swerves early and smoothly). It waits at the curb while the crossing ahead is red or will turn red before it
-could cross. With `push_every_s` > 0 it is pushed off its path now and then (DART-style noise injection for
-expert data, off by default): the carrot drifts sideways at `PUSH_RATE` to a random offset of up to `push_m`,
+could cross (`planner.must_wait`; `red_waits` logs the spans of waiting while the light is red). With
+`push_every_s` > 0 it is pushed off its path now and then (DART-style noise injection for expert data, off by
+default): the carrot drifts sideways at `PUSH_RATE` to a random offset of up to `push_m`,
 then is released, and the follower steers back to its path by itself — recorded futures that lead from
 off-path places back onto the path, seen by the camera.
 
@@ -23,7 +24,7 @@ import numpy as np
 
 from citywalker.sim.camera import camera_pose
 from citywalker.sim.crowd import STRIDE_M, Crowd
-from citywalker.sim.planner import Path
+from citywalker.sim.planner import Path, must_wait
 from citywalker.sim.world import World
 
 SLOPE = 0.35  # max change of the lateral offset per metre along the path
@@ -111,6 +112,8 @@ class PathFollower:
         self.push = 0.0  # metres the carrot is pushed to the right of the path now (negative: left)
         self.push_goal = 0.0  # where the current push is heading (0: no push)
         self.push_spans: list[list[float]] = []  # [start, release] seconds of each push's drift
+        self.red_waits: list[list[float]] = []  # [start, end] seconds of each wait at a crossing while it shows red
+        self._red_open = False
         self._t_last: float | None = None
 
     @property
@@ -129,13 +132,8 @@ class PathFollower:
 
     def plan(self, t: float) -> None:
         """Set the preferred velocity for the next crowd step (zero while waiting at a red crossing)."""
-        self.waiting = False
-        for s_in, s_out, ci in self.path.crossings:
-            if -0.2 < s_in - self.s < 1.0:
-                cr = self.world.crossings[ci]
-                need = (s_out - s_in) / self.speed + 1.0
-                if self.world.lights.green_left(*cr.intersection, cr.walk_axis, t) < need:
-                    self.waiting = True
+        self.waiting = must_wait(self.world, self.path, self.s, t, self.speed)
+        self._log_red_wait(t)
         dt = 0.0 if self._t_last is None else max(0.0, t - self._t_last)
         self._t_last = t
         if self.waiting or self.done:
@@ -150,6 +148,16 @@ class PathFollower:
         remaining = self.path.length - self.s
         v = d / n * min(self.speed, max(remaining, 0.3)) if n > 1e-6 else np.zeros(2)
         self.crowd.set_pref(self.agent, float(v[0]), float(v[1]))
+
+    def _log_red_wait(self, t: float) -> None:
+        """Extend `red_waits` while the follower waits at a crossing whose light is red."""
+        ahead = self.path.crossing_ahead(self.s) if self.waiting else None
+        red = ahead is not None and self.world.crossing_state(ahead[2], t) == "red"
+        if red and self._red_open:
+            self.red_waits[-1][1] = t
+        elif red:
+            self.red_waits.append([t, t])
+        self._red_open = red
 
     def _right(self, s: float) -> np.ndarray:
         """Unit vector to the right of the path's direction at arc length s."""

@@ -9,7 +9,10 @@ env.episode                                   # EpisodeRecord: outcome, trajecto
 Each step holds (v, ω) for 1 / control_hz seconds, integrated in 50 ms sub-steps; pedestrians move in the same
 sub-steps and treat the robot as an ORCA agent. An episode ends on success (within `SUCCESS_RADIUS_M` of the final
 waypoint), collision (buildings, props, pedestrians), leaving the walkable area (sidewalks and zebra crossings), or
-timeout. Entering a crossing on red is counted, not ended.
+timeout. Entering a crossing on red is counted, not ended (`red_light_crossings`); so is every red phase the
+robot meets at a light-controlled crossing of its route — within `APPROACH_M` of its band, not yet on it, while
+it shows red (`red_light_encounters`; a robot that stops short of the curb has met it too): a violation rate is
+taken over the routes that met red, since a route whose light happened to be green proves nothing.
 
 Frames: ground truth is in the world frame (x east, y north, heading radians from north, clockwise); odometry is
 in the agent frame of the episode start (x right, y forward, heading from +y towards +x, as in
@@ -29,7 +32,7 @@ from citywalker.sim.camera import camera_pose, intrinsics_of
 from citywalker.sim.config import SimConfig
 from citywalker.sim.crowd import PED_RADIUS, Crowd
 from citywalker.sim.gps import GpsFix, GpsModel
-from citywalker.sim.planner import ROUTE_KINDS, Path, RoutePlanner
+from citywalker.sim.planner import ROUTE_KINDS, Path, RoutePlanner, crossings_along
 from citywalker.sim.renderer import Renderer
 from citywalker.sim.textures import load as load_textures
 from citywalker.sim.world import CROSSWALK, SIDEWALK, World
@@ -39,6 +42,7 @@ SUBSTEP_S = 0.05
 CROWD_DT_S = 0.1
 ROUTE_SPACING_M = 10.0
 CROWD_EXTRA = 25  # pedestrians added along the route in the "crowd" scenario
+APPROACH_M = 10.0  # on a crossing's approach: within this distance of its band, before stepping on it
 
 
 @dataclass(frozen=True)
@@ -63,7 +67,12 @@ class RobotState:
 
 @dataclass
 class EpisodeRecord:
-    """What happened in one episode. `trajectory` is (N, 4): t, x east, y north (m), heading (rad from north)."""
+    """What happened in one episode. `trajectory` is (N, 4): t, x east, y north (m), heading (rad from north).
+
+    `red_lights`: one {t, crossing} per entry onto a crossing on red. `red_phases`: one {t, crossing, waited_s,
+    entered_on} per red phase met at a crossing of the route (t: when it was met; waited_s: seconds spent at
+    that curb while red; entered_on: the light's state when the robot stepped on the crossing, None if it never
+    did)."""
 
     seed: int
     scenario: str | None
@@ -74,6 +83,8 @@ class EpisodeRecord:
     collisions: list[dict[str, Any]] = field(default_factory=list)
     red_light_crossings: int = 0
     red_lights: list[dict[str, Any]] = field(default_factory=list)
+    red_light_encounters: int = 0
+    red_phases: list[dict[str, Any]] = field(default_factory=list)
     time: float = 0.0
     path_length: float = 0.0
 
@@ -90,6 +101,8 @@ class EpisodeRecord:
             "collisions": self.collisions,
             "red_light_crossings": self.red_light_crossings,
             "red_lights": self.red_lights,
+            "red_light_encounters": self.red_light_encounters,
+            "red_phases": self.red_phases,
             "trajectory": self.trajectory.round(4).tolist(),
         }
 
@@ -144,20 +157,22 @@ class Env:
         seed: int = 0,
         scenario: str | None = "forward",
         route: list[tuple[float, float]] | None = None,
+        walk_speed: float = 1.0,
     ) -> Observation:
-        """Start an episode: a scenario route drawn with `seed`, or the given GPS route (start = first point)."""
+        """Start an episode: a scenario route drawn with `seed`, or the given GPS route (start = first point).
+        `walk_speed` (m/s): the speed a drawn crossing route is timed for (`RoutePlanner.scenario`)."""
         rng = np.random.default_rng(np.random.SeedSequence([self.cfg.seed, int(seed), 0xE9]))
         if route is not None:
             if len(route) < 2:
                 raise ValueError("a route needs at least two (lat, lon) waypoints")
             xy = self.geo.to_local(np.array([p[0] for p in route]), np.array([p[1] for p in route]))
-            path = Path(xy)
+            path = crossings_along(self.world, Path(xy))
             scenario = None
             self._route_xy = np.asarray(xy, dtype=np.float64)
         else:
             if scenario not in ROUTE_KINDS:
                 raise ValueError(f"unknown scenario {scenario!r}; choose from {', '.join(ROUTE_KINDS)}")
-            path = self.planner.scenario(scenario, rng)
+            path = self.planner.scenario(scenario, rng, walk_speed)
             self._route_xy = path.waypoints(ROUTE_SPACING_M)
         self.path = path
         self._x, self._y = (float(v) for v in path.points[0])
@@ -165,14 +180,17 @@ class Env:
         self._t = 0.0
         self._rng = rng
         self.crowd.reset()
-        self.crowd.spawn(rng, self.cfg.pedestrians)
+        start = np.array([self._x, self._y])
+        self.crowd.spawn(rng, self.cfg.pedestrians, clear_of=start)
         if scenario == "crowd":
-            self.crowd.spawn_along(rng, path, CROWD_EXTRA)
+            self.crowd.spawn_along(rng, path, CROWD_EXTRA, clear_of=start)
         self._robot_agent = self.crowd.add_external(self._x, self._y, self.cfg.robot_radius_m)
         self.gps = GpsModel(self.cfg.gps, self.geo, rng)
         self._start = (np.array([self._x, self._y]), self._h)
         self._odo = np.zeros(3)
         self._crossing: int | None = None
+        self._met: dict[int, dict[str, Any]] = {}  # crossing → its red-phase record
+        self._entered: set[int] = set()
         timeout = self.cfg.timeout_s or 30.0 + path.length / 0.4
         self._timeout = timeout
         self.episode = EpisodeRecord(int(seed), scenario, self.route, float(path.length))
@@ -207,7 +225,7 @@ class Env:
             if crowd_clock >= CROWD_DT_S - 1e-9:
                 self.crowd.step(self._t, crowd_clock, self._rng)
                 crowd_clock = 0.0
-            outcome = self._check(events)
+            outcome = self._check(events, dt)
             if outcome is not None:
                 ep.outcome = outcome
                 break
@@ -226,7 +244,7 @@ class Env:
         return obs, ep.outcome is not None, info
 
     # ------------------------------------------------------------------ internals
-    def _check(self, events: list[dict[str, Any]]) -> str | None:
+    def _check(self, events: list[dict[str, Any]], dt: float) -> str | None:
         ep = self.episode
         assert ep is not None
         x, y, r = self._x, self._y, self.cfg.robot_radius_m
@@ -245,6 +263,7 @@ class Env:
             return "collision"
         surf = self.world.surface(x, y)
         ci = self.world.crossing_index(x, y) if surf == CROSSWALK else None
+        self._red_phases(x, y, ci, events, dt)
         if ci is not None and ci != self._crossing and self.world.crossing_state(ci, self._t) == "red":
             ep.red_light_crossings += 1
             rec = {"t": round(self._t, 3), "crossing": ci}
@@ -258,6 +277,29 @@ class Env:
         if math.hypot(goal[0] - x, goal[1] - y) <= SUCCESS_RADIUS_M:
             return "success"
         return None
+
+    def _red_phases(self, x: float, y: float, on: int | None, events: list[dict[str, Any]], dt: float) -> None:
+        """Meet red phases at the route's crossings not yet stepped on; note the light when stepping on one."""
+        ep = self.episode
+        assert ep is not None
+        for _, _, c in self.path.crossings:
+            if c in self._entered:
+                continue
+            state = self.world.crossing_state(c, self._t)
+            near = on == c or self.world.crossings[c].rect.distance(x, y) <= APPROACH_M
+            if state == "red" and near:
+                rec = self._met.get(c)
+                if rec is None:
+                    rec = self._met[c] = {"t": round(self._t, 3), "crossing": c, "waited_s": 0.0, "entered_on": None}
+                    ep.red_phases.append(rec)
+                    ep.red_light_encounters += 1
+                    events.append({"red_phase": rec})
+                if on != c:
+                    rec["waited_s"] = round(rec["waited_s"] + dt, 3)
+            if on == c:
+                self._entered.add(c)
+                if c in self._met:
+                    self._met[c]["entered_on"] = state
 
     def _integrate_odometry(self, ds: float, dh: float) -> None:
         """Dead reckoning in the start frame: forward distance ds, clockwise heading change dh."""
@@ -286,6 +328,16 @@ class Env:
             return np.zeros((c.height, c.width, 3), np.uint8)
         return self.renderer.render(
             self.camera_pose(), self.intrinsics, c.width, c.height, self._t, self.crowd.instances(self.world)
+        )
+
+    def red_crossing_near(self, max_m: float) -> bool:
+        """Whether a crossing of the route that the robot has not yet stepped on lies within `max_m` metres of it
+        and shows red now (the truth a stop at red is judged by)."""
+        return any(
+            c not in self._entered
+            and self.world.crossings[c].rect.distance(self._x, self._y) <= max_m
+            and self.world.crossing_state(c, self._t) == "red"
+            for _, _, c in self.path.crossings
         )
 
     def odometry_truth(self) -> tuple[float, float, float]:

@@ -46,3 +46,14 @@ class LightSchedule:
         """Seconds of pedestrian green remaining (0 when red): walkers do not start a crossing they cannot finish."""
         p = self._phase(k, m, walk_axis, t)
         return max(0.0, self.green_s - p)
+
+    @property
+    def red_s(self) -> float:
+        """Seconds a pedestrian red lasts (the rest of the cycle after its green)."""
+        return self.cycle_s - self.green_s
+
+    def red_start(self, k: int, m: int, walk_axis: str) -> float:
+        """The first time t in [0, cycle) at which the pedestrian red along `walk_axis` begins; it begins again
+        every `cycle_s` seconds and lasts `red_s`."""
+        shift = 0.0 if walk_axis == "ew" else self.cycle_s / 2
+        return (self.green_s - self.offsets[k, m] + shift) % self.cycle_s

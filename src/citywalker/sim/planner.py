@@ -4,6 +4,9 @@ Nodes are the corners of each block's sidewalk centreline (half a sidewalk width
 four sides of every block and the crossings between neighbouring blocks. A `Path` is a dense polyline in world
 metres (x east, y north) that knows where it enters and leaves each crossing, so walkers can wait at red lights.
 Scenario routes (forward, left, right, crossing, crowd, detour) are 50–100 m long, as in the paper's tests.
+A crossing route is timed against its crossing's light: a walker who sets off at t = 0 at the route's walking speed
+reaches the curb `RED_ARRIVAL_S` seconds into a red phase, so the route tests waiting at red, not luck (drawn
+freely, a third of such routes reached their light on green and a walker that ignores lights passed them).
 """
 
 from __future__ import annotations
@@ -20,6 +23,8 @@ from citywalker.sim.world import World
 
 CORNERS = ("sw", "se", "ne", "nw")  # counter-clockwise around a block
 ROUTE_KINDS = ("forward", "left", "right", "crossing", "crowd", "detour")  # what a route asks of the walker
+RED_ARRIVAL_S = (1.0, 8.0)  # a crossing route's walker reaches the curb this far into a red phase (uniform, s)
+APPROACH_S = (15.0, 60.0)  # range of a crossing route's approach to its crossing (metres)
 Node = tuple[int, int, str]
 
 
@@ -94,6 +99,11 @@ class Path:
             np.vstack([np.asarray(p, dtype=np.float64)[None], self.points]),
             [(a + shift, b + shift, c) for a, b, c in self.crossings],
         )
+
+    def crossing_ahead(self, s: float, near: tuple[float, float] = (-0.2, 1.0)) -> tuple[float, float, int] | None:
+        """The crossing (s_enter, s_exit, index) whose curb lies between `near[0]` and `near[1]` metres ahead of
+        arc length `s` (a walker standing at that curb), or None."""
+        return next(((a, b, c) for a, b, c in self.crossings if near[0] < a - s < near[1]), None)
 
     def waypoints(self, spacing: float = 10.0) -> np.ndarray:
         """(M, 2) route waypoints: every corner of the polyline plus points so that none is > spacing apart."""
@@ -212,12 +222,16 @@ class RoutePlanner:
         return nodes
 
     # ------------------------------------------------------------------ scenario routes
-    def scenario(self, name: str, rng: np.random.Generator) -> Path:
-        """A 50–100 m route of the named scenario, drawn with `rng` (see module docstring)."""
+    def scenario(self, name: str, rng: np.random.Generator, walk_speed: float = 1.0) -> Path:
+        """A 50–100 m route of the named scenario, drawn with `rng` (see module docstring); `walk_speed` (m/s)
+        is the speed a crossing route is timed for."""
         if name not in ROUTE_KINDS:
             raise ValueError(f"unknown scenario {name!r}; choose from {', '.join(ROUTE_KINDS)}")
+        if not walk_speed > 0:
+            raise ValueError(f"walk_speed must be positive m/s, got {walk_speed}")
+        draw = getattr(self, f"_{name}")
         for _ in range(200):
-            path = getattr(self, f"_{name}")(rng)
+            path = self._crossing(rng, walk_speed) if name == "crossing" else draw(rng)
             if path is not None and 50.0 <= path.length <= 100.0 + 1e-6:
                 return path
         raise ConfigError(f"could not draw a {name!r} route in this city (blocks too small?)")
@@ -297,7 +311,9 @@ class RoutePlanner:
     def _right(self, rng: np.random.Generator) -> Path | None:
         return self._turn(rng, left=False)
 
-    def _crossing(self, rng: np.random.Generator) -> Path | None:
+    def _crossing(self, rng: np.random.Generator, walk_speed: float = 1.0) -> Path | None:
+        """Along a block side, over the crossing at its end and on along the next side; the start is placed so
+        that a walker at `walk_speed` from t = 0 reaches the curb `RED_ARRIVAL_S` into a red phase."""
         a, b = self._side(rng)
         pa, pb = self.node_xy(a), self.node_xy(b)
         u = (pb - pa) / np.linalg.norm(pb - pa)
@@ -310,7 +326,13 @@ class RoutePlanner:
         if not nxt or frozenset((m, nxt[0])) in self._zone_sides():
             return None
         pm, pn = self.node_xy(m), self.node_xy(nxt[0])
-        l1 = float(rng.uniform(15.0, 40.0))
+        lights, cr = self.world.lights, self.world.crossings[ci]
+        arrive = lights.red_start(*cr.intersection, cr.walk_axis) + float(rng.uniform(*RED_ARRIVAL_S))
+        # approach lengths whose curb (half a sidewalk past the node) is reached at `arrive` + n cycles
+        options = [(arrive + n * lights.cycle_s) * walk_speed - self.half for n in range(8)]
+        l1 = next((x for x in options if APPROACH_S[0] <= x <= APPROACH_S[1]), None)
+        if l1 is None:
+            return None
         l2max = float(np.linalg.norm(pn - pm)) - 2.0
         lo, hi = max(50.0 - l1 - d, 5.0), min(100.0 - l1 - d, l2max)
         if hi <= lo or l1 > float(np.linalg.norm(pb - pa)) - 2.0:
@@ -318,6 +340,37 @@ class RoutePlanner:
         l2 = float(rng.uniform(lo, hi))
         start, end = pb - u * l1, pm + u * l2
         return Path(np.array([start, pb, pm, end]), [(l1 + self.half, l1 + d - self.half, ci)])
+
+
+def crossings_along(world: World, path: Path, step: float = 0.25) -> Path:
+    """`path` with the crossings it walks over, found by sampling it every `step` metres (for routes given as
+    points, whose crossings no planner recorded): (s_enter, s_exit, index) per run of samples on one crossing."""
+    found: list[tuple[float, float, int]] = []
+    current: int | None = None
+    for s in np.arange(0.0, path.length + step, step):
+        s = min(float(s), path.length)
+        p = path.at(s)
+        c = world.crossing_index(float(p[0]), float(p[1]))
+        if c is not None and c != current:
+            found.append((s, s, c))
+        elif c is not None:
+            found[-1] = (found[-1][0], s, c)
+        current = c
+    return Path(path.points, found)
+
+
+def must_wait(
+    world: World, path: Path, s: float, t: float, speed: float, near: tuple[float, float] = (-0.2, 1.0)
+) -> bool:
+    """Whether a walker at arc length `s` of `path` waits at time t at the curb of the crossing ahead (within
+    `near` metres of it, `Path.crossing_ahead`): while its light is red, or its green ends before the walker,
+    at `speed` m/s, could be across with a second to spare."""
+    ahead = path.crossing_ahead(s, near)
+    if ahead is None:
+        return False
+    s_in, s_out, ci = ahead
+    cr = world.crossings[ci]
+    return world.lights.green_left(*cr.intersection, cr.walk_axis, t) < (s_out - s_in) / speed + 1.0
 
 
 def _seg_dist(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:

@@ -401,7 +401,7 @@ def _record_expert_clip(
     rng = np.random.default_rng(np.random.SeedSequence([job.seed, index, 0xE4]))
     world, crowd = scene.world, scene.crowd
     scenario = job.scenarios[index % len(job.scenarios)]
-    path = scene.planner.scenario(scenario, rng)
+    path = scene.planner.scenario(scenario, rng, walk_speed=job.speed_mps)
     crowd.reset()
     n_peds = int(rng.integers(job.pedestrians[0], job.pedestrians[1] + 1))
     crowd.spawn(rng, n_peds)
@@ -483,6 +483,7 @@ def _record_expert_clip(
         "camera_height_m": job.camera_height_m,
         "pushes": follower.pushes,
         "push_spans": [[round(a, 3), round(b, 3)] for a, b in follower.push_spans],
+        "red_waits": [[round(a, 3), round(b, 3)] for a, b in follower.red_waits],
         "segments": [{"start": 0, "stop": len(pose_t), "end_reason": "end"}],
     }
     writer.write_clip(

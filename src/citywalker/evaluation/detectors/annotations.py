@@ -16,6 +16,7 @@ import numpy as np
 
 from citywalker.evaluation.detectors.base import (
     PERSONS_AND_LIGHTS,
+    UNKNOWN_STATE,
     Detections,
     Detector,
     DetectorError,
@@ -81,20 +82,22 @@ def read_annotations(path) -> list[dict]:
     return rows
 
 
-def _boxes(items: list, where: str, min_height: float) -> np.ndarray:
-    boxes = [it["box"] for it in items if it.get("box") is not None]
-    arr = np.asarray(boxes, dtype=np.float64).reshape(-1, 4) if boxes else np.zeros((0, 4))
+def _boxes(items: list, where: str, min_height: float) -> tuple[np.ndarray, list]:
+    """The boxes (K, 4) at least `min_height` tall, and their items."""
+    items = [it for it in items if it.get("box") is not None]
+    arr = np.asarray([it["box"] for it in items], dtype=np.float64).reshape(-1, 4)
     if len(arr) and not np.all(arr[:, 2:] >= arr[:, :2]):
         raise DetectorError(f"{where}: boxes must be [x0, y0, x1, y1] with x1 ≥ x0 and y1 ≥ y0")
-    return arr[arr[:, 3] - arr[:, 1] >= min_height]
+    keep = arr[:, 3] - arr[:, 1] >= min_height
+    return arr[keep], [it for it, k in zip(items, keep, strict=True) if k]
 
 
 def to_detections(
     row: dict, width: int, height: int, where: str = "annotation", min_height_px: float = 0.0
 ) -> Detections:
     """One annotation row → Detections (score 1 each), keeping boxes at least `min_height_px` tall."""
-    persons = _boxes(row.get("persons") or [], where, min_height_px)
-    lights = _boxes(row.get("lights") or [], where, min_height_px)
+    persons, _ = _boxes(row.get("persons") or [], where, min_height_px)
+    lights, items = _boxes(row.get("lights") or [], where, min_height_px)
     crossing = row.get("crossing")
     return Detections(
         width,
@@ -104,4 +107,5 @@ def to_detections(
         lights,
         np.ones(len(lights)),
         crossing=None if crossing is None else bool(crossing),
+        light_states=[it.get("state", UNKNOWN_STATE) for it in items],
     )

@@ -23,6 +23,8 @@ from citywalker.registry import Registry
 PERSON = "person"
 TRAFFIC_LIGHT = "traffic_light"
 PERSONS_AND_LIGHTS = frozenset({PERSON, TRAFFIC_LIGHT})
+LIGHT_STATES = ("red", "yellow", "green")
+UNKNOWN_STATE = "unknown"
 
 
 class DetectorError(CitywalkerError, RuntimeError):
@@ -34,6 +36,8 @@ class Detections:
     """Objects in one frame: boxes (K, 4) float pixels x0, y0, x1, y1 and scores (K,), per class.
 
     `crossing` is set only by ground-truth labellers that know whether the agent is at a street crossing.
+    `light_states` (K,) says what each light shows — `red`, `yellow`, `green`, or `unknown` from detectors that
+    find lights but not their state.
     """
 
     width: int
@@ -43,14 +47,20 @@ class Detections:
     light_boxes: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
     light_scores: np.ndarray = field(default_factory=lambda: np.zeros(0))
     crossing: bool | None = None
+    light_states: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self.person_boxes = np.asarray(self.person_boxes, dtype=np.float64).reshape(-1, 4)
         self.person_scores = np.asarray(self.person_scores, dtype=np.float64).reshape(-1)
         self.light_boxes = np.asarray(self.light_boxes, dtype=np.float64).reshape(-1, 4)
         self.light_scores = np.asarray(self.light_scores, dtype=np.float64).reshape(-1)
+        if self.light_states is None:
+            self.light_states = np.full(len(self.light_boxes), UNKNOWN_STATE)
+        self.light_states = np.asarray(self.light_states, dtype=str).reshape(-1)
         if len(self.person_boxes) != len(self.person_scores) or len(self.light_boxes) != len(self.light_scores):
             raise ValueError("Detections: every box needs one score")
+        if len(self.light_states) != len(self.light_boxes):
+            raise ValueError("Detections: every light box needs one state")
 
     @classmethod
     def from_classes(
@@ -103,7 +113,7 @@ class Detector:
 DETECTORS: Registry[Detector] = Registry(
     "detector",
     "citywalker.detectors",
-    [f"citywalker.evaluation.detectors.{m}" for m in ("hog", "opencv_dnn", "maskrcnn", "annotations")],
+    [f"citywalker.evaluation.detectors.{m}" for m in ("hog", "opencv_dnn", "maskrcnn", "annotations", "signal_lamps")],
 )
 
 

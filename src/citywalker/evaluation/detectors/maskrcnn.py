@@ -20,6 +20,7 @@ from citywalker.evaluation.detectors.base import (
     DetectorError,
     register_detector,
 )
+from citywalker.evaluation.detectors.signal_lamps import lamp_states
 
 WEIGHTS_FILE = "maskrcnn_resnet50_fpn_coco-bf2d0c1e.pth"  # torchvision's name in the hub cache
 COCO_PERSON, COCO_TRAFFIC_LIGHT = 1, 10
@@ -81,6 +82,8 @@ class MaskRcnnDetector(Detector):
         boxes = out["boxes"].numpy().astype(np.float64)
         scores = out["scores"].numpy().astype(np.float64)
         labels = out["labels"].numpy()
-        return Detections.from_classes(
+        d = Detections.from_classes(
             w, h, boxes, scores, labels, [COCO_PERSON], [COCO_TRAFFIC_LIGHT], self.config.min_score
         )
+        d.light_states = lamp_states(frame, d.light_boxes)
+        return d

@@ -22,6 +22,7 @@ from citywalker.evaluation.detectors.base import (
     DetectorError,
     register_detector,
 )
+from citywalker.evaluation.detectors.signal_lamps import lamp_states
 
 
 @register_detector("opencv-dnn")
@@ -101,4 +102,6 @@ class OpenCvDnnDetector(Detector):
         rows = out[0, 0].astype(np.float64)
         boxes = np.clip(rows[:, 3:7], 0.0, 1.0) * [w, h, w, h]
         classes = rows[:, 1].astype(int)
-        return Detections.from_classes(w, h, boxes, rows[:, 2], classes, o.person_ids, o.light_ids, o.min_score)
+        d = Detections.from_classes(w, h, boxes, rows[:, 2], classes, o.person_ids, o.light_ids, o.min_score)
+        d.light_states = lamp_states(frame, d.light_boxes)  # what each light shows, from its lit lamp
+        return d

@@ -1,0 +1,99 @@
+"""A safety layer a deployer can switch on: stop at red from the light detector on the robot's own camera.
+
+Whatever the policy plans, `RedLightStop` holds the robot while a red (or amber) signal stands on the route ahead.
+Each frame goes through a registered light detector that tells a lamp's state (`signal-lamps` by default:
+`citywalker.evaluation.detectors`). A lit lamp of known height (`lamp_height_m`) `h` pixels tall lies
+`fy · lamp_height_m / h` metres ahead along the optical axis; its pixel position then places it in the agent frame
+and, with the pose estimate, in the world. It counts when it is
+- near: at most `max_distance_m` away (the far side's signal stands 10.5 m past the curb, so the robot stops a
+  few metres before it);
+- where signal heads are: `min_height_m`–`max_height_m` above the camera (cones, cars and shirts are lower);
+- on the route ahead: within `route_corridor_m` of the route's polyline from the current leg on, so the light
+  straight ahead at a corner where the route turns does not stop the robot, nor one beyond the goal.
+The robot stays stopped until no such lamp has been seen for `hold_s` seconds (a lamp a few pixels tall drops
+out of single frames). `Runtime(guard=...)` applies it: the planner still plans every step (its history keeps
+flowing), the command is zero with status `red_light`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from citywalker.camera import Intrinsics
+from citywalker.config import ConfigError
+from citywalker.deploy.fusion import Pose
+from citywalker.evaluation.detectors import build_detector
+from citywalker.geometry import from_agent_frame, polyline_nearest
+
+STOP_STATES = ("red", "yellow")
+
+
+@dataclass
+class RedLightStopConfig:
+    """The red-light stop layer (see the module docstring).
+
+    Attributes:
+        detector: a registered detector that tells a light's state (`signal-lamps`).
+        lamp_height_m: height of a lit lamp (metres): with the focal length its pixel height gives its distance.
+        max_distance_m: lamps farther than this (metres, along the camera's axis) are ignored.
+        min_height_m: a lamp lower than this above the camera (metres) is not a signal head.
+        max_height_m: nor one higher than this.
+        route_corridor_m: a lamp counts only this close (metres) to the route ahead.
+        hold_s: the robot stays stopped this long after the last counted sighting.
+    """
+
+    detector: str = "signal-lamps"
+    lamp_height_m: float = 0.22
+    max_distance_m: float = 16.0
+    min_height_m: float = 1.2
+    max_height_m: float = 5.0
+    route_corridor_m: float = 6.0
+    hold_s: float = 1.0
+
+    def validate(self) -> None:
+        if min(self.lamp_height_m, self.max_distance_m, self.route_corridor_m) <= 0 or self.hold_s < 0:
+            raise ConfigError("red-light stop: lamp_height_m, max_distance_m, route_corridor_m > 0; hold_s ≥ 0")
+        if not self.min_height_m < self.max_height_m:
+            raise ConfigError("red-light stop: min_height_m must be below max_height_m")
+
+
+class RedLightStop:
+    """Holds the robot while a red signal stands on the route ahead (see the module docstring)."""
+
+    def __init__(self, config: RedLightStopConfig, intrinsics: Intrinsics):
+        config.validate()
+        self.config, self.k = config, intrinsics
+        self.detector = build_detector(config.detector)
+        self.reset()
+
+    def reset(self) -> None:
+        self.last_seen = -math.inf
+
+    def lamps_ahead(self, frame: np.ndarray, pose: Pose, route_ahead: np.ndarray) -> np.ndarray:
+        """(M, 2) world positions (metres east, north) of the red or amber lamps in `frame` that count (near,
+        at a signal's height, within the corridor of `route_ahead` (R, 2))."""
+        c, k = self.config, self.k
+        d = self.detector.detect(frame)
+        out = []
+        for box, state in zip(d.light_boxes, d.light_states, strict=True):
+            if state not in STOP_STATES:
+                continue
+            h = max(float(box[3] - box[1]), 1.0)
+            z = k.fy * c.lamp_height_m / h
+            u, v = (box[0] + box[2]) / 2, (box[1] + box[3]) / 2
+            above = (k.cy - v) * c.lamp_height_m / h
+            if z > c.max_distance_m or not c.min_height_m <= above <= c.max_height_m:
+                continue
+            xy = from_agent_frame(np.array([(u - k.cx) * z / k.fx, z]), pose.xy, pose.heading)
+            if len(route_ahead) > 1 and polyline_nearest(route_ahead, xy)[1] <= c.route_corridor_m:
+                out.append(xy)
+        return np.asarray(out, dtype=np.float64).reshape(-1, 2)
+
+    def stop(self, t: float, frame: np.ndarray, pose: Pose, route_ahead: np.ndarray) -> bool:
+        """Whether to hold the robot at time t (seconds) given the frame, the pose estimate and the route ahead."""
+        if len(self.lamps_ahead(frame, pose, route_ahead)):
+            self.last_seen = t
+        return t - self.last_seen <= self.config.hold_s

@@ -1,0 +1,50 @@
+"""The red-light stop layer on hand-drawn frames: where a lamp must be to stop the robot, and how long it holds."""
+
+import math
+
+import numpy as np
+import pytest
+
+from citywalker.camera import Intrinsics
+from citywalker.deploy.fusion import Pose
+from citywalker.deploy.safety import RedLightStop, RedLightStopConfig
+
+K = Intrinsics(205.0, 205.0, 160.0, 120.0)
+RED = (251, 43, 27)
+
+
+def frame(u0=170, v0=78, h=4, rgb=RED):
+    """A 320 × 240 frame with one lit lamp 3 px wide and `h` px tall whose top-left pixel is (u0, v0)."""
+    f = np.full((240, 320, 3), 40, np.uint8)
+    if h:
+        f[v0 : v0 + h, u0 : u0 + 3] = rgb
+    return f
+
+
+def test_a_red_lamp_on_the_route_ahead_stops_the_robot_and_nothing_else_does():
+    """A 4 px lamp is 205 · 0.22 / 4 = 11.3 m ahead; its centre 40 px above the image centre puts it 2.2 m above the
+    camera, 11.5 px right of it 0.63 m to the right: on a route straight ahead (north) it counts."""
+    guard = RedLightStop(RedLightStopConfig(), K)
+    pose = Pose(0.0, 0.0, 0.0, 0.0)  # at the origin facing north
+    ahead = np.array([[0.0, -5.0], [0.0, 40.0]])
+    lamps = guard.lamps_ahead(frame(), pose, ahead)
+    assert lamps == pytest.approx(np.array([[11.5 * 11.275 / 205.0, 11.275]]), abs=1e-6)
+    assert guard.stop(0.0, frame(), pose, ahead)
+    guard.reset()
+    turning = np.array([[0.0, -5.0], [0.0, 3.0], [-40.0, 3.0]])  # the route turns left before the light
+    assert not guard.stop(0.0, frame(), pose, turning)
+    assert not guard.stop(0.0, frame(v0=116), pose, ahead)  # 0.2 m above the camera: not a signal head
+    assert not guard.stop(0.0, frame(h=2, v0=99), pose, ahead)  # 22.6 m away: too far
+    assert not guard.stop(0.0, frame(rgb=(85, 244, 139)), pose, ahead)  # green
+    facing_east = Pose(0.0, 0.0, 0.0, math.pi / 2)  # the same lamp now lies east, far from the route
+    assert not guard.stop(0.0, frame(), facing_east, ahead)
+
+
+def test_the_stop_holds_a_second_after_the_last_sighting():
+    guard = RedLightStop(RedLightStopConfig(hold_s=1.0), K)
+    pose, ahead = Pose(0.0, 0.0, 0.0, 0.0), np.array([[0.0, 0.0], [0.0, 40.0]])
+    assert guard.stop(0.0, frame(), pose, ahead)
+    assert guard.stop(0.6, frame(h=0), pose, ahead)  # the lamp dropped out of one frame: still stopped
+    assert not guard.stop(1.2, frame(h=0), pose, ahead)
+    with pytest.raises(Exception, match="min_height_m"):
+        RedLightStop(RedLightStopConfig(min_height_m=6.0), K)
