@@ -41,7 +41,7 @@ def l_path(rate_hz: float = 5.0, corner_s: float = 10.0, total_s: float = 60.0, 
 @pytest.fixture
 def make_dataset(tmp_path: Path) -> Callable[..., Path]:
     """make_dataset({clip_id: Trajectory}, splits={clip: split}, kind=..., segments={clip: [...]},
-    gps={clip: csv text}, geo_reference=[lat, lon]) → dataset root."""
+    gps={clip: csv text}, geo_reference=[lat, lon], annotations={clip: jsonl text}) → dataset root."""
 
     counter = {"n": 0}
 
@@ -54,6 +54,7 @@ def make_dataset(tmp_path: Path) -> Callable[..., Path]:
         geo_reference: list[float] | None = None,
         meta_extra: dict[str, dict] | None = None,
         source: str = "video.mp4",
+        annotations: dict[str, str] | None = None,
     ) -> Path:
         counter["n"] += 1
         root = tmp_path / f"ds{counter['n']}"
@@ -74,8 +75,10 @@ def make_dataset(tmp_path: Path) -> Callable[..., Path]:
                 kind=kind,
                 split=(splits or {}).get(cid, "train"),
             )
-            extra = {"gps": gps[cid]} if gps and cid in gps else None
-            w.write_clip(rec, traj, meta, extra_files=extra)
+            extra = {"gps": gps[cid]} if gps and cid in gps else {}
+            if annotations and cid in annotations:
+                extra["annotations"] = annotations[cid]
+            w.write_clip(rec, traj, meta, extra_files=extra or None)
         return root
 
     return make

@@ -274,3 +274,34 @@ def test_route_targets_lie_on_the_route_where_the_walk_leaves_it(make_dataset):
     )
     with pytest.raises(DatasetError, match=r"y\.json.*east / north"):
         SampleIndex.build(y_down, None, cfg)
+
+
+def test_stop_labels_ask_the_light_why_the_walker_stands(make_dataset):
+    """At 1 Hz: 10 s walking north at 1 m/s, 10 s standing, 10 s walking. A red signal faces the walker ahead
+    (12 m, box centred) from 8 s to 16 s, then green. Must stand: standing at the next step while the red shows —
+    steps 10–16; not while walking up to it (8, 9), nor standing once it is green (17–19). Lights to the side, far
+    away or seen from behind never count."""
+    import json
+
+    t = np.arange(0.0, 30.01, 1.0)
+    north = np.interp(t, [0, 10, 20, 30], [0, 10, 10, 20])
+    poses = _z_up_poses(np.column_stack([np.zeros(len(t)), north]), np.zeros(len(t)))
+
+    def light(state, x, dist=12.0, facing=True):
+        return {"box": [x - 1, 10, x + 1, 14], "state": state, "dist": dist, "kind": "pedestrian", "facing": facing}
+
+    rows = []
+    for ti in t:
+        lights = [light("red", 5.0), light("red", 32.0, dist=30.0), light("red", 32.0, facing=False)]  # never count
+        lights.append(light("red" if 8 <= ti <= 16 else "green", 32.0))
+        rows.append(json.dumps({"t": float(ti), "persons": [], "lights": lights, "crossing": False}))
+    root = make_dataset({"w": Trajectory(t, poses)}, kind="expert", annotations={"w": "\n".join(rows) + "\n"})
+    cfg = SampleConfig(noise_std=0.0, stride=1, stop_labels=True, label_rate_hz=1.0)
+    tr = SampleIndex.build(Dataset(root), None, cfg).tracks[0]
+    assert np.flatnonzero(tr.stop).tolist() == list(range(10, 17))
+    assert draw_sample(tr, 12, FixedRng(u=0.5, k=15), cfg).stop == 1.0
+    assert draw_sample(tr, 9, FixedRng(u=0.5, k=15), cfg).stop == 0.0
+    assert SampleIndex.build(Dataset(root), None, SampleConfig(stride=1)).tracks[0].stop is None
+    bare = make_dataset({"b": Trajectory(t, poses)}, kind="expert")
+    with pytest.raises(DatasetError, match=r"b\.jsonl.*annotations"):
+        SampleIndex.build(Dataset(bare), None, cfg)

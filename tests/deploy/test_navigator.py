@@ -118,3 +118,30 @@ def test_straight_planner_walks_at_the_goal():
     np.testing.assert_allclose(plan.waypoints[:, 1], 0.0, atol=1e-9)
     np.testing.assert_allclose(plan.world()[-1], [0.0, 5.0], atol=1e-9)
     assert plan.arrival_prob is None
+
+
+def test_a_policy_with_a_stop_head_stands_while_it_says_so(tmp_path):
+    """The stop head's probability comes with every plan; at or above the threshold the waypoints are the
+    current position (the controller stops), below it they are the model's."""
+    import dataclasses
+
+    from tiny_policy import TINY, TINY_ENCODER
+
+    from citywalker.models import CityWalkerModel, save_policy
+    from citywalker.spec import PolicySpec
+
+    torch.manual_seed(0)
+    model = CityWalkerModel(dataclasses.replace(TINY, stop_head=True), encoder_dim=32)
+    plans = {}
+    for bias in (-10.0, 10.0):
+        with torch.no_grad():
+            model.stop_predictor.weight.zero_()
+            model.stop_predictor.bias.fill_(bias)
+        path = tmp_path / f"stop{bias}.ckpt"
+        save_policy(path, model, TINY_ENCODER, spec=PolicySpec.reference())
+        nav = Navigator(citywalker.load_policy(str(path)), step_length=1.0)
+        plans[bias] = walk_north(nav, frames_seq(6), dt=1.0)
+    go, stand = plans[-10.0], plans[10.0]
+    assert go.stop_prob == pytest.approx(1 / (1 + math.exp(10.0))) and np.abs(go.waypoints).max() > 0.01
+    assert stand.stop_prob == pytest.approx(1 / (1 + math.exp(-10.0))) and np.all(stand.waypoints == 0.0)
+    assert stand.arrival_prob == pytest.approx(go.arrival_prob)  # the rest of the network is the same

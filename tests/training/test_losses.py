@@ -29,6 +29,19 @@ def test_hand_worked_total():
     assert terms["total"].item() == pytest.approx(3.0 + 5.0 * 1.0 + math.log(2) + 0.1 * 2.5)
 
 
+def test_stop_term_weighs_its_positives():
+    """Logits 0 give p = ½: BCE ln 2 each; the positive counts `stop_pos_weight` times: (3 ln 2 + ln 2) / 2."""
+    wp = [[[0.0, float(k)] for k in range(1, 6)]] * 2
+    out = ModelOutput(torch.tensor(wp), torch.zeros(2, 1), torch.zeros(2, 5, 2), torch.zeros(2, 1))
+    batch = {"waypoints": torch.tensor(wp), "arrival": torch.zeros(2), "stop": torch.tensor([1.0, 0.0])}
+    cfg = LossConfig(feature=0.0, stop=2.0, stop_pos_weight=3.0)
+    terms = policy_losses(out, batch, cfg)
+    assert terms["stop"].item() == pytest.approx(2 * math.log(2))
+    assert terms["total"].item() == pytest.approx(math.log(2) + 2.0 * 2 * math.log(2), abs=1e-6)
+    del batch["stop"]  # stored evaluation sets carry no stop labels: the term is left out
+    assert "stop" not in policy_losses(out, batch, cfg)
+
+
 def test_orientation_loss_values():
     a = torch.tensor([[[1.0, 0.0], [0.0, 2.0]]])
     assert orientation_loss(a, a).item() == pytest.approx(0.0, abs=1e-6)

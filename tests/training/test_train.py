@@ -82,6 +82,36 @@ def test_finetune_starts_from_checkpoint(tiny_cfg):
         train(tiny_cfg("bad", "model.width=64"), init_from=base.last_checkpoint, progress=False)
 
 
+def test_finetuning_may_add_a_stop_head(tiny_cfg, tmp_path):
+    """A fine-tuning file may add the stop head (and only that) to a model trained without one: every other tensor
+    starts from the checkpoint, the policy then gives stop logits."""
+    from citywalker.training.config import finetune_config
+
+    base = train(tiny_cfg("base", "trainer.max_epochs=1"), progress=False)
+    ft_file = tmp_path / "ft.yaml"
+    ft_file.write_text(
+        f"output_dir: {tmp_path / 'ft'}\nmodel: {{stop_head: true}}\nloss: {{stop: 1.0}}\n"
+        "synthetic: {train: 64, val: 16, batch_size: 16}\ntrainer: {max_epochs: 1, logger: none}\n"
+    )
+    cfg = finetune_config(ft_file, base.last_checkpoint)
+    assert cfg.model.stop_head and cfg.model.width == 32
+    module = build_module(cfg, PolicySpec.reference())
+    from citywalker.training.fit import load_initial_weights
+
+    load_initial_weights(module, base.last_checkpoint)
+    start = torch.load(base.last_checkpoint, weights_only=True)["state_dict"]
+    torch.testing.assert_close(module.model.wp_predictor.weight, start["model.wp_predictor.weight"])
+    ft = train(cfg, init_from=base.last_checkpoint, progress=False)
+    policy = citywalker.load_policy(ft.last_checkpoint)
+    out = policy.outputs(torch.randn(2, 5, 32), torch.randn(2, 6, 2))
+    assert policy.config.model.stop_head and out.stop_logits.shape == (2, 1)
+    with pytest.raises(ConfigError, match="stop_head"):
+        build_module(tiny_cfg("nohead", "loss.stop=1.0"), PolicySpec.reference())
+    ft_file.write_text("model: {stop_head: true, width: 64}\nsynthetic: {train: 64, val: 16, batch_size: 16}\n")
+    with pytest.raises(ConfigError, match="model.width"):
+        finetune_config(ft_file, base.last_checkpoint)
+
+
 def test_raw_frames_with_encoder_in_the_loop(tiny_cfg):
     """Batches of frames encoded on the fly give the same loss as batches of the same frames' features."""
     cfg = tiny_cfg("frames")

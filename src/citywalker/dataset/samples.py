@@ -45,6 +45,13 @@ where the walked position k steps ahead projects onto it. Why: a deployed robot 
 for where it will walk; around a construction zone, a crowd or a push the expert leaves the route line while the
 target stays on it, and only these samples show that the waypoints should follow the free walk, not the target.
 
+Stop labels (`stop_labels`, clips with per-pose-row `annotations/<clip>.jsonl`: the simulator writes them, a
+detector pipeline could for real video): a window is labelled *must stand* when the walker stands at its next
+label step (moves less than `STAND_STEPS` of a step) while a red (or amber) signal faces it ahead — a light in
+the frame's annotations that faces the camera, at most `RED_AHEAD_M` away, its box's centre in the middle
+`AHEAD_BAND` of the width. Standing for any other reason (a green too short to cross on, a crowd) is not a stop
+at red, and walking up to a red light is not standing: the label asks the image, not the history, why.
+
 History from GPS (`history_source="gps"`, expert clips with `gps/<clip>.csv`): the past positions come from
 the fixes (linear between the two fixes around a grid time, never across a gap of more than two periods),
 while the target and the waypoints come from the poses. The fixes (local metres through the dataset's
@@ -56,6 +63,7 @@ them to the pose track (least squares over the segment); the history's heading i
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -77,6 +85,9 @@ from citywalker.geometry import (
 from citywalker.spec import CONTEXT, HORIZON
 
 MIN_GPS_SPREAD_M = 2.0  # RMS spread of a segment's fixes below which the GPS ↔ pose rotation is not fitted
+STAND_STEPS = 0.3  # a walker moving less than this share of a step to its next label step stands
+RED_AHEAD_M = 20.0  # a red signal this close (metres, the annotation's distance) can hold the walker
+AHEAD_BAND = (0.2, 0.8)  # … when its box's centre lies in this band of the image width
 
 
 @dataclass
@@ -103,6 +114,7 @@ class SampleConfig:
             any (see the module docstring).
         target_noise_std: σ of the Gaussian noise on the target, step units (training draws only); 0 = off.
         route_target_prob: share of training draws whose target is moved onto the clip's route; 0 = off.
+        stop_labels: label each window whether the walker must stand at a red light (see the module docstring).
         history_source: past positions from the poses or from the clip's GPS fixes.
         gps_heading: heading of a GPS history: the poses' heading at t or the direction of the last two fixes.
         min_step_length: segments whose mean step is not above this (standing still) give no samples.
@@ -125,6 +137,7 @@ class SampleConfig:
     heading_aug_max_steps: int | None = None
     target_noise_std: float = 0.0
     route_target_prob: float = 0.0
+    stop_labels: bool = False
     history_source: Literal["poses", "gps"] = "poses"
     gps_heading: Literal["poses", "fixes"] = "poses"
     min_step_length: float = 1e-6
@@ -180,7 +193,8 @@ class Track:
     (segment units) and camera headings (radians from the ground +y towards +x); history_xy / history_heading:
     what the past positions are built from (= xy / heading, or GPS, NaN where no fix); step_length: the
     segment's mean step (metres or VO units); flags (M, 6) bool in SCENARIOS order, or None; route_xy (M, 2):
-    where each position projects onto the clip's route (ground frame), or None.
+    where each position projects onto the clip's route (ground frame), or None; stop (M,) bool: must stand at
+    a red light (`SampleConfig.stop_labels`), or None.
     """
 
     clip_id: str
@@ -194,6 +208,7 @@ class Track:
     step_length: float
     flags: np.ndarray | None = None
     route_xy: np.ndarray | None = None
+    stop: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.rows)
@@ -217,6 +232,7 @@ class Sample:
     future_times: np.ndarray
     step_length: float
     flags: np.ndarray | None = None
+    stop: float | None = None
 
 
 # ---------------------------------------------------------------------------------------------- grid
@@ -278,6 +294,7 @@ def clip_tracks(dataset: Dataset, clip_id: str, config: SampleConfig) -> list[Tr
     flags_all = _meta_flags(meta, len(traj), dataset.path("meta", clip_id))
     gps = _clip_gps(dataset, clip_id) if config.history_source == "gps" else None
     route = _clip_route(dataset, clip_id, meta) if config.route_target_prob > 0 else None
+    red_ahead = _red_ahead(dataset, clip_id, traj.t) if config.stop_labels else None
     tracks: list[Track] = []
     for si, seg in enumerate(segments):
         if seg.stop - seg.start < 2:
@@ -300,6 +317,10 @@ def clip_tracks(dataset: Dataset, clip_id: str, config: SampleConfig) -> list[Tr
         if route is not None:
             route_xy_seg = _route_projection(route, poses[:, :2, 3], ground.xy, dataset.path("meta", clip_id))
         for r in runs:
+            stop = None
+            if red_ahead is not None:
+                moved = np.linalg.norm(np.diff(ground.xy[r], axis=0), axis=1)
+                stop = np.append(moved < STAND_STEPS * step_length, False) & red_ahead[r + seg.start]
             tracks.append(
                 Track(
                     clip_id=clip_id,
@@ -313,6 +334,7 @@ def clip_tracks(dataset: Dataset, clip_id: str, config: SampleConfig) -> list[Tr
                     step_length=step_length,
                     flags=None if flags_all is None else flags_all[r + seg.start],
                     route_xy=None if route_xy_seg is None else route_xy_seg[r],
+                    stop=stop,
                 )
             )
     if config.gps_heading == "fixes" and config.history_source == "gps":
@@ -329,6 +351,36 @@ def _clip_gps(dataset: Dataset, clip_id: str) -> tuple[np.ndarray, np.ndarray]:
     rows = read_gps(path)
     ref = GeoReference(*dataset.info.geo_reference)
     return rows[:, 0], ref.to_local(rows[:, 1], rows[:, 2])
+
+
+def _red_ahead(dataset: Dataset, clip_id: str, times: np.ndarray) -> np.ndarray:
+    """(N,) bool per pose row: a red or amber signal faces the walker ahead in that row's annotation (see the
+    module docstring); rows are matched by time."""
+    path = dataset.path("annotations", clip_id)
+    if not path.exists():
+        raise DatasetError(f"{path}: stop_labels needs the clip's per-pose-row annotations")
+    width = dataset.record(clip_id).width
+    by_t: dict[float, bool] = {}
+    for lineno, line in enumerate(path.read_text().splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            row = json.loads(line)
+            lights = row.get("lights") or []
+            red = any(
+                lt.get("facing")
+                and lt.get("state") in ("red", "yellow")
+                and float(lt["dist"]) <= RED_AHEAD_M
+                and AHEAD_BAND[0] <= (lt["box"][0] + lt["box"][2]) / 2 / width <= AHEAD_BAND[1]
+                for lt in lights
+            )
+            by_t[round(float(row["t"]), 3)] = red
+        except (json.JSONDecodeError, KeyError, TypeError, ValueError, IndexError) as e:
+            raise DatasetError(f"{path}:{lineno}: not an annotation row with lights: {e}") from e
+    missing = [t for t in np.round(times, 3) if float(t) not in by_t]
+    if missing:
+        raise DatasetError(f"{path}: no annotation row at t = {missing[0]:.3f} s (stop_labels needs one per pose)")
+    return np.array([by_t[float(t)] for t in np.round(times, 3)], dtype=bool)
 
 
 def _clip_route(dataset: Dataset, clip_id: str, meta: dict[str, Any]) -> np.ndarray:
@@ -494,6 +546,7 @@ def draw_sample(
         future_times=tr.t[j + 1 : last].copy(),
         step_length=s,
         flags=None if tr.flags is None else tr.flags[j].copy(),
+        stop=None if tr.stop is None else float(tr.stop[j]),
     )
 
 

@@ -8,7 +8,9 @@ robot "was standing still"). Positions and the target are expressed in the curre
 y forward) and divided by the robot's own step length — metres it covers per label step, its cruise speed ÷ the
 label rate unless given — the model's step units; the predicted waypoints are multiplied back, so they come out
 in metres, spaced `Plan.dt` = one label period apart. Targets farther than the farthest the policy was trained
-with (`spec.target_steps[1]`) are pulled in along their direction.
+with (`spec.target_steps[1]`) are pulled in along their direction. A policy with a stop head
+(`ModelConfig.stop_head`) stands while it says so: when its stop probability reaches `stop_threshold` the
+waypoints are all the current position (the controller stops); the history keeps flowing.
 
 Inputs are checked every call: frame shape / dtype / range, finite poses, time order, and the age of the pose
 relative to the frame; bad input raises `NavigatorInputError` (stale pose: `StaleInputError`) instead of
@@ -58,6 +60,7 @@ class Plan:
         waypoints: (H, 2) metres in the agent frame at `pose` (x right, y forward), one label step apart.
         arrival_prob: probability that the sub-goal is reached, or None when the planner has no arrival head.
         dt: seconds between consecutive waypoints (the policy's label period).
+        stop_prob: probability that the robot must stand now, from a policy's stop head (None without one).
     """
 
     t: float
@@ -65,6 +68,7 @@ class Plan:
     waypoints: np.ndarray
     arrival_prob: float | None
     dt: float
+    stop_prob: float | None = None
 
     def world(self) -> np.ndarray:
         """(5, 2) waypoints in local metres (east, north)."""
@@ -127,9 +131,10 @@ class Navigator:
         policy: a loaded `citywalker.models.policy.Policy` (`.encoder`, `.predict_features`, `.spec`).
         step_length: metres the robot covers per label step (`RobotConfig.step_length(policy.spec)`).
         max_pose_age: seconds a pose may lag the frame (phone GPS: one fix a second, some dropped).
+        stop_threshold: stop probability at which a policy with a stop head stands.
     """
 
-    def __init__(self, policy, step_length: float, max_pose_age: float = 3.0):
+    def __init__(self, policy, step_length: float, max_pose_age: float = 3.0, stop_threshold: float = 0.5):
         if not step_length > 0:
             raise ValueError(f"step_length must be positive metres, got {step_length}")
         spec = policy.spec
@@ -139,6 +144,7 @@ class Navigator:
         self.context, self.horizon = spec.context, spec.horizon
         self.max_target_steps = float(spec.max_target_steps)
         self.max_pose_age = float(max_pose_age)
+        self.stop_threshold = float(stop_threshold)
         self.span = (self.context - 1) / self.rate_hz
         self.reset()
 
@@ -218,9 +224,13 @@ class Navigator:
         self._prune(self.positions, t)
         obs = self._slot_features(self.slot_times(t)).unsqueeze(0)
         coords = torch.as_tensor(self.coords(t, pose, g), dtype=torch.float32).unsqueeze(0)
-        wp, logit = self.policy.predict_features(obs, coords)
-        waypoints = wp[0].double().cpu().numpy() * self.step_length
-        return Plan(t, pose, waypoints, float(torch.sigmoid(logit[0, 0])), 1.0 / self.rate_hz)
+        out = self.policy.outputs(obs, coords)
+        waypoints = out.waypoints[0].double().cpu().numpy() * self.step_length
+        stop = None if out.stop_logits is None else float(torch.sigmoid(out.stop_logits[0, 0]))
+        if stop is not None and stop >= self.stop_threshold:
+            waypoints = np.zeros_like(waypoints)
+        arrival = float(torch.sigmoid(out.arrival_logits[0, 0]))
+        return Plan(t, pose, waypoints, arrival, 1.0 / self.rate_hz, stop)
 
 
 class StraightPlanner:

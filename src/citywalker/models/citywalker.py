@@ -6,7 +6,10 @@ position encoding is added, then a pre-norm transformer encoder (GELU, dropout) 
 tokens, flattened (6·width), go through an MLP (→ 256 → 128 → 64 → 32, ReLU between, none after the last) into
 two heads: Linear(32 → 10) gives per-step deltas that are summed cumulatively into 5 waypoints, Linear(32 → 1)
 gives the arrival logit. The 5 output tokens at the observation positions are the feature-hallucination outputs,
-trained to equal the encoder's features of the 5 future frames t+1 … t+5.
+trained to equal the encoder's features of the 5 future frames t+1 … t+5. With `ModelConfig.stop_head` a third
+head, Linear(32 → 1), gives the logit that the agent must stand now (at a red light ahead at its curb): a learned
+wait the runtime obeys (`citywalker.deploy.navigator`); checkpoints without it say so in their config and load
+as before.
 
 When D ≠ width (e.g. EfficientNet-Lite0's 1280-d features into a 256-wide transformer) the observation features
 are projected in (`compress_obs_enc`, Linear D → width) and the hallucinated features projected back out
@@ -39,7 +42,8 @@ class ModelConfig:
         ff_dim: feed-forward hidden size of each layer.
         dropout: dropout inside the transformer layers.
         num_freqs: Fourier frequencies of the coordinate encoder (2^0 … 2^(F−1)).
-        mlp_dims: hidden sizes of the MLP after the transformer; the last one feeds both heads.
+        mlp_dims: hidden sizes of the MLP after the transformer; the last one feeds the heads.
+        stop_head: a head that predicts whether the agent must stand now (red light ahead at its curb).
     """
 
     width: int = 768
@@ -49,6 +53,7 @@ class ModelConfig:
     dropout: float = 0.1
     num_freqs: int = 6
     mlp_dims: tuple[int, ...] = (256, 128, 64, 32)
+    stop_head: bool = False
 
     def validate(self) -> None:
         if self.width <= 0 or self.width % 2:
@@ -66,11 +71,13 @@ class ModelConfig:
 
 
 class ModelOutput(NamedTuple):
-    """waypoints (B, 5, 2) step units, agent frame; arrival_logits (B, 1); future_features (B, 5, D)."""
+    """waypoints (B, 5, 2) step units, agent frame; arrival_logits (B, 1); future_features (B, 5, D);
+    stop_logits (B, 1), or None without a stop head."""
 
     waypoints: torch.Tensor
     arrival_logits: torch.Tensor
     future_features: torch.Tensor
+    stop_logits: torch.Tensor | None = None
 
 
 def sinusoidal_positions(num: int, width: int) -> torch.Tensor:
@@ -146,6 +153,8 @@ class CityWalkerModel(nn.Module):
         self.predictor_mlp = nn.Sequential(*layers)
         self.wp_predictor = nn.Linear(cfg.mlp_dims[-1], horizon * 2)
         self.arrive_predictor = nn.Linear(cfg.mlp_dims[-1], 1)
+        if cfg.stop_head:
+            self.stop_predictor = nn.Linear(cfg.mlp_dims[-1], 1)
 
     def forward(self, obs_features: torch.Tensor, coords: torch.Tensor) -> ModelOutput:
         b, c = obs_features.shape[0], self.context
@@ -164,7 +173,8 @@ class CityWalkerModel(nn.Module):
         future = out[:, :c]
         if self.encoder_dim != self.cfg.width:
             future = self.feature_head(future)
-        return ModelOutput(waypoints, arrival, future)
+        stop = self.stop_predictor(hidden) if self.cfg.stop_head else None
+        return ModelOutput(waypoints, arrival, future, stop)
 
     def num_parameters(self) -> int:
         return sum(p.numel() for p in self.parameters())

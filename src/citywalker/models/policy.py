@@ -20,7 +20,7 @@ import torch
 from torch import nn
 
 from citywalker.models.checkpoint import CheckpointError, PolicyConfig, build_model, read_checkpoint, tensor_digest
-from citywalker.models.citywalker import CityWalkerModel
+from citywalker.models.citywalker import CityWalkerModel, ModelOutput
 from citywalker.models.encoders.base import FrameEncoder
 
 
@@ -73,10 +73,16 @@ class Policy(nn.Module):
         return feats.reshape(b, t, -1)
 
     @torch.no_grad()
+    def outputs(self, obs_features: torch.Tensor, coords: torch.Tensor) -> ModelOutput:
+        """(B, 5, D) encoded frames t−4 … t, (B, 6, 2) coords → every output of the network (`ModelOutput`: also
+        the stop logits of a model with a stop head)."""
+        dev = self.device
+        return self.model(obs_features.to(dev, torch.float32), coords.to(dev, torch.float32))
+
+    @torch.no_grad()
     def predict_features(self, obs_features: torch.Tensor, coords: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(B, 5, D) encoded frames t−4 … t, (B, 6, 2) coords → waypoints (B, 5, 2), arrival logits (B, 1)."""
-        dev = self.device
-        out = self.model(obs_features.to(dev, torch.float32), coords.to(dev, torch.float32))
+        out = self.outputs(obs_features, coords)
         return out.waypoints, out.arrival_logits
 
     @torch.no_grad()

@@ -97,7 +97,8 @@ def load_train_config(path: str | Path | None, overrides: list[str] | None = Non
 
 def finetune_config(path: str | Path, checkpoint: str | Path, overrides: list[str] | None = None) -> TrainConfig:
     """A fine-tuning config: the file's data / loss / optim / trainer sections with the starting checkpoint's
-    model and encoder (a fine-tuning file must not set those: the weights fix them)."""
+    model and encoder (a fine-tuning file must not set those: the weights fix them — except `model.stop_head`,
+    a head the fine-tuning may add)."""
     import yaml
 
     from citywalker.config import ConfigError, apply_overrides, from_dict, to_dict
@@ -110,10 +111,18 @@ def finetune_config(path: str | Path, checkpoint: str | Path, overrides: list[st
         raise ConfigError(f"{path}: cannot read: {e}") from e
     if not isinstance(raw, dict):
         raise ConfigError(f"{path}: expected a mapping at the top level")
-    fixed = [k for k in ("model", "encoder") if k in raw]
-    fixed += [o.split("=")[0] for o in overrides or [] if o.split(".")[0].split("=")[0] in ("model", "encoder")]
+    added = raw.get("model") if isinstance(raw.get("model"), dict) else {}
+    fixed = [k for k in ("encoder",) if k in raw] + [f"model.{k}" for k in added if k != "stop_head"]
+    if "model" in raw and not isinstance(raw["model"], dict):
+        fixed.append("model")
+    fixed += [
+        o.split("=")[0]
+        for o in overrides or []
+        if o.split(".")[0].split("=")[0] in ("model", "encoder") and o.split("=")[0] != "model.stop_head"
+    ]
     if fixed:
         raise ConfigError(f"{path}: fine-tuning takes model and encoder from {checkpoint}; remove {fixed}")
     policy = read_checkpoint(checkpoint).config
-    raw = dict(raw, model=to_dict(policy.model), encoder=to_dict(policy.encoder))
+    model = {**to_dict(policy.model), **{k: v for k, v in added.items() if k == "stop_head"}}
+    raw = dict(raw, model=model, encoder=to_dict(policy.encoder))
     return from_dict(TrainConfig, apply_overrides(raw, overrides or []), source=str(path))

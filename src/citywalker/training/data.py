@@ -6,6 +6,7 @@ Items are dicts of tensors (agent frame x right / y forward, step units; C = con
   `future_frames` (`frames` inputs, decoded through `citywalker.video`);
 - `coords` (C + 1, 2): the C past positions (last = (0, 0)) and the target; `waypoints` (H, 2); `arrival` () 0/1;
 - `step_length` () metres (or VO units) per step, to turn step units into metres;
+- `stop` () 0/1, must stand at a red light (training items, with `SampleConfig.stop_labels`);
 - stored (evaluation) items also carry `index` () int64, the sample's position in its EvalSet.
 
 Training items draw target, arrival, input noise and the augmentations (`SampleConfig`) anew at every access from
@@ -104,6 +105,8 @@ class SampleDataset(TorchDataset):
                 "arrival": torch.tensor(s.arrival),
                 "step_length": torch.tensor(s.step_length),
             }
+            if s.stop is not None:
+                item["stop"] = torch.tensor(s.stop)
         if self.inputs == "features":
             item["obs_features"] = self._src.rows(clip, obs_rows)
             item["future_features"] = self._src.rows(clip, fut_rows)

@@ -137,7 +137,8 @@ def build_module(cfg: TrainConfig, spec: PolicySpec, encoder=None, with_encoder:
 
 def load_initial_weights(module: CityWalkerLightning, path: str | Path) -> None:
     """Start from a policy checkpoint's network weights (fine-tuning); its model, encoder, label rate, context and
-    horizon must match the run's."""
+    horizon must match the run's. The run may add a stop head the checkpoint lacks: it starts from its own
+    initialisation, every other tensor from the checkpoint."""
     ckpt = read_checkpoint(path)
     old, new = ckpt.config.spec, module.spec
     for name in ("label_rate_hz", "context", "horizon"):
@@ -146,13 +147,18 @@ def load_initial_weights(module: CityWalkerLightning, path: str | Path) -> None:
                 f"{path}: trained with {name} = {getattr(old, name)}, but the fine-tuning data give "
                 f"{getattr(new, name)} (set data.samples.{name} to match)"
             )
-    if ckpt.config.model != module.model.cfg:
+    added = module.model.cfg.stop_head and not ckpt.config.model.stop_head
+    if dataclasses.replace(ckpt.config.model, stop_head=module.model.cfg.stop_head) != module.model.cfg or (
+        ckpt.config.model.stop_head and not module.model.cfg.stop_head
+    ):
         raise CheckpointError(f"{path}: its model {ckpt.config.model} differs from the configured {module.model.cfg}")
     if ckpt.config.encoder_key != module.encoder_key:
         raise CheckpointError(
             f"{path}: trained on features of {ckpt.config.encoder_key}, but this run reads {module.encoder_key}"
         )
-    module.model.load_state_dict(ckpt.model_state, strict=True)
+    missing, unexpected = module.model.load_state_dict(ckpt.model_state, strict=not added)
+    if added and (unexpected or any(not k.startswith("stop_predictor.") for k in missing)):
+        raise CheckpointError(f"{path}: its weights do not fit the model (missing {missing}, unexpected {unexpected})")
 
 
 def train(

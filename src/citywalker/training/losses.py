@@ -1,7 +1,10 @@
 """The paper's training losses (REFERENCE.md §3), each with its own weight; a weight of 0 switches a term off.
 
 total = w_l1 · L1(waypoints) + w_orient · (1 − mean cos(pred_k, true_k)) + w_arrival · BCE(arrival)
-        + w_feature · MSE(hallucinated features, future-frame features)
+        + w_feature · MSE(hallucinated features, future-frame features) + w_stop · BCE(stop)
+
+The stop term (a model with a stop head, batches with `stop` labels: `SampleConfig.stop_labels`) weighs its rare
+positives by `stop_pos_weight`; batches without labels (stored evaluation sets) leave it out.
 
 Waypoints are in step units, agent frame; the cosine is taken between each predicted and true waypoint vector
 (from the current position), averaged over the batch and the 5 steps.
@@ -26,17 +29,23 @@ class LossConfig:
         orientation: weight of 1 − mean cosine between predicted and true waypoint vectors.
         arrival: weight of the binary cross-entropy on the arrival logit.
         feature: weight of the MSE between hallucinated and true future-frame features.
+        stop: weight of the binary cross-entropy on the stop logit (0 = off; needs `model.stop_head`).
+        stop_pos_weight: weight of a positive (must stand) sample in that term: standing at red is rare.
     """
 
     waypoint: float = 1.0
     orientation: float = 5.0
     arrival: float = 1.0
     feature: float = 0.1
+    stop: float = 0.0
+    stop_pos_weight: float = 1.0
 
     def validate(self) -> None:
-        w = (self.waypoint, self.orientation, self.arrival, self.feature)
+        w = (self.waypoint, self.orientation, self.arrival, self.feature, self.stop)
         if min(w) < 0 or max(w) == 0:
             raise ValueError(f"loss weights must be ≥ 0 and not all 0, got {w}")
+        if not self.stop_pos_weight > 0:
+            raise ValueError(f"stop_pos_weight must be > 0, got {self.stop_pos_weight}")
 
 
 def orientation_loss(pred: torch.Tensor, true: torch.Tensor, eps: float = 1e-8) -> torch.Tensor:
@@ -66,5 +75,10 @@ def policy_losses(out: ModelOutput, batch: dict[str, torch.Tensor], cfg: LossCon
         target = batch["future_features"].to(out.future_features.dtype)
         terms["feature"] = F.mse_loss(out.future_features.float(), target.float())
         total = total + cfg.feature * terms["feature"]
+    if cfg.stop and out.stop_logits is not None and "stop" in batch:
+        logits = out.stop_logits.reshape(-1).float()
+        weight = torch.tensor(cfg.stop_pos_weight, device=logits.device)
+        terms["stop"] = F.binary_cross_entropy_with_logits(logits, batch["stop"].reshape(-1).float(), pos_weight=weight)
+        total = total + cfg.stop * terms["stop"]
     terms["total"] = total
     return terms

@@ -21,6 +21,7 @@ from typing import Any, Literal
 import lightning as L
 import torch
 
+from citywalker.config import ConfigError
 from citywalker.models.checkpoint import META_KEY, EncoderConfig, PolicyConfig, policy_meta
 from citywalker.models.citywalker import CityWalkerModel, ModelConfig
 from citywalker.models.encoders.base import FrameEncoder
@@ -72,6 +73,8 @@ class CityWalkerLightning(L.LightningModule):
         self.encoder_key = encoder_key
         self.spec = spec
         self.loss_cfg = loss or LossConfig()
+        if self.loss_cfg.stop and not model_cfg.stop_head:
+            raise ConfigError("loss.stop > 0 trains a stop head: set model.stop_head (fine-tuning may add it)")
         self.optim_cfg = optim or OptimConfig()
         self.seed = seed
         self.training_config = training_config
