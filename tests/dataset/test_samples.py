@@ -278,9 +278,9 @@ def test_route_targets_lie_on_the_route_where_the_walk_leaves_it(make_dataset):
 
 def test_stop_labels_ask_the_light_why_the_walker_stands(make_dataset):
     """At 1 Hz: 10 s walking north at 1 m/s, 10 s standing, 10 s walking. A red signal faces the walker ahead
-    (12 m, box centred) from 8 s to 16 s, then green. Must stand: standing at the next step while the red shows —
-    steps 10–16; not while walking up to it (8, 9), nor standing once it is green (17–19). Lights to the side, far
-    away or seen from behind never count."""
+    (12 m, box centred) from 8 s to 16 s, then green. Must stand: standing at one of the next two steps while the
+    red shows — steps 9 (the last second of walking up) to 16; not before (8), nor standing once it is green
+    (17–19). Lights to the side, far away or seen from behind never count."""
     import json
 
     t = np.arange(0.0, 30.01, 1.0)
@@ -298,9 +298,9 @@ def test_stop_labels_ask_the_light_why_the_walker_stands(make_dataset):
     root = make_dataset({"w": Trajectory(t, poses)}, kind="expert", annotations={"w": "\n".join(rows) + "\n"})
     cfg = SampleConfig(noise_std=0.0, stride=1, stop_labels=True, label_rate_hz=1.0)
     tr = SampleIndex.build(Dataset(root), None, cfg).tracks[0]
-    assert np.flatnonzero(tr.stop).tolist() == list(range(10, 17))
+    assert np.flatnonzero(tr.stop).tolist() == list(range(9, 17))
     assert draw_sample(tr, 12, FixedRng(u=0.5, k=15), cfg).stop == 1.0
-    assert draw_sample(tr, 9, FixedRng(u=0.5, k=15), cfg).stop == 0.0
+    assert draw_sample(tr, 8, FixedRng(u=0.5, k=15), cfg).stop == 0.0
     assert SampleIndex.build(Dataset(root), None, SampleConfig(stride=1)).tracks[0].stop is None
     bare = make_dataset({"b": Trajectory(t, poses)}, kind="expert")
     with pytest.raises(DatasetError, match=r"b\.jsonl.*annotations"):

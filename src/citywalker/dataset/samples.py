@@ -46,8 +46,9 @@ for where it will walk; around a construction zone, a crowd or a push the expert
 target stays on it, and only these samples show that the waypoints should follow the free walk, not the target.
 
 Stop labels (`stop_labels`, clips with per-pose-row `annotations/<clip>.jsonl`: the simulator writes them, a
-detector pipeline could for real video): a window is labelled *must stand* when the walker stands at its next
-label step (moves less than `STAND_STEPS` of a step) while a red (or amber) signal faces it ahead — a light in
+detector pipeline could for real video): a window is labelled *must stand* when the walker stands at one of its
+next two label steps (moves less than `STAND_STEPS` of a step in it: so the last second of walking up to the
+stop counts, seen with a moving history) while a red (or amber) signal faces it ahead — a light in
 the frame's annotations that faces the camera, at most `RED_AHEAD_M` away, its box's centre in the middle
 `AHEAD_BAND` of the width. Standing for any other reason (a green too short to cross on, a crowd) is not a stop
 at red, and walking up to a red light is not standing: the label asks the image, not the history, why.
@@ -319,8 +320,10 @@ def clip_tracks(dataset: Dataset, clip_id: str, config: SampleConfig) -> list[Tr
         for r in runs:
             stop = None
             if red_ahead is not None:
-                moved = np.linalg.norm(np.diff(ground.xy[r], axis=0), axis=1)
-                stop = np.append(moved < STAND_STEPS * step_length, False) & red_ahead[r + seg.start]
+                still = np.append(
+                    np.linalg.norm(np.diff(ground.xy[r], axis=0), axis=1) < STAND_STEPS * step_length, False
+                )
+                stop = (still | np.append(still[1:], False)) & red_ahead[r + seg.start]
             tracks.append(
                 Track(
                     clip_id=clip_id,

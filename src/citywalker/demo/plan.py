@@ -142,6 +142,9 @@ class TrainPlan:
             swerve round a construction zone while the target stays on the route line.
         encoder: the frozen image encoder. `efficientnet-lite0-mid` (block 10 on a 3 × 6 grid) keeps where on
             the walk the camera stands (mid-level edges: curb, walls), which a globally pooled last layer loses.
+        stop_head: fine-tuning adds the learned stop head (`ModelConfig.stop_head`), trained on the expert runs'
+            stop labels (standing at a red light, from their annotations) with weight `stop_loss`, its rare
+            positives weighted `stop_pos_weight`; the runtime stands while it says so.
         The measurements behind each choice: docs/demo.md, "Measured".
     """
 
@@ -162,6 +165,9 @@ class TrainPlan:
     finetune_target_noise_std: float = 1.0
     route_target_prob: float = 1.0
     encoder: str = "efficientnet-lite0-mid"
+    stop_head: bool = False
+    stop_loss: float = 1.0
+    stop_pos_weight: float = 5.0
 
 
 @dataclass

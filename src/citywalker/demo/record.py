@@ -81,8 +81,8 @@ def eval_sample_config(ctx: Context):
 
 def train_sample_config(ctx: Context, expert: bool = False):
     """Training draws: the evaluation settings plus the heading augmentation and, when fine-tuning on the expert
-    runs (which carry their routes), its own largest rotation and reach, target noise and the route targets (none ever
-    applied to stored sets)."""
+    runs (which carry their routes and annotations), its own largest rotation and reach, target noise, the route
+    targets and the stop labels (none ever applied to stored sets)."""
     import dataclasses
 
     t = ctx.plan.train
@@ -93,6 +93,7 @@ def train_sample_config(ctx: Context, expert: bool = False):
         heading_aug_max_steps=t.finetune_heading_aug_max_steps if expert else None,
         target_noise_std=t.finetune_target_noise_std if expert else 0.0,
         route_target_prob=t.route_target_prob if expert else 0.0,
+        stop_labels=t.stop_head and expert,
     )
 
 

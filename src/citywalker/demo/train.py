@@ -71,10 +71,13 @@ def finetune_file(ctx: Context) -> dict[str, Any]:
         batch_size=t.batch_size,
         samples=train_sample_config(ctx, expert=True),
     )
+    loss = LossConfig(stop=t.stop_loss if t.stop_head else 0.0, stop_pos_weight=t.stop_pos_weight)
+    head = {"model": {"stop_head": True}} if t.stop_head else {}
     return {
         "output_dir": str(ctx.layout.run(FINE_TUNED)),
+        **head,
         "data": to_dict(data),
-        "loss": to_dict(LossConfig()),
+        "loss": to_dict(loss),
         "optim": to_dict(OptimConfig(lr=t.finetune_lr)),
         "trainer": to_dict(_trainer(ctx, t.finetune_epochs)),
     }
