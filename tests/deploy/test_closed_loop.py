@@ -8,7 +8,7 @@ from tiny_policy import save_tiny_policy
 
 from citywalker.cli import main
 from citywalker.deploy.closed_loop import ClosedLoopConfig, EpisodeResult, run_episode
-from citywalker.deploy.closed_loop_report import headline_table, markdown_table, summarise
+from citywalker.deploy.closed_loop_report import error_walked, headline_table, markdown_table, summarise
 from citywalker.deploy.navigator import build_planner
 from citywalker.stats import rate_interval, share_interval
 
@@ -94,6 +94,27 @@ def test_red_lights_and_pedestrians_hand_worked():
     head = headline_table(summarise(rs))
     lo, hi = share_interval(3, 4)
     assert f"| policy | 2.5 | 4 | 75 % ({100 * lo:.0f}–{100 * hi:.0f}) | 2 | 50 % (" in head
+
+
+def test_share_of_the_error_walked_by_hand():
+    """Walking north along a route while the estimate is off sideways: a robot that keeps its belief on the line
+    walks all of the error (1), one that keeps to the line whatever it believes walks none (0), one halfway ½."""
+    errors = np.array([1.0, -2.0, 0.5, 1.5])  # the estimate's error to the east, metres
+
+    def ep(walk_share):
+        r = _ep("policy", "forward", "success", 10.0, 10.0)
+        north = np.arange(len(errors), dtype=float)
+        truth_east = -walk_share * errors
+        r.route = [[0.0, 0.0], [0.0, 100.0]]
+        r.trajectory = np.column_stack([north, truth_east, north]).tolist()
+        r.estimate = np.column_stack([truth_east + errors, north]).tolist()
+        return r
+
+    for share in (1.0, 0.0, 0.5):
+        assert error_walked([ep(share)]) == pytest.approx(share)
+    still = _ep("policy", "forward", "success", 10.0, 10.0)
+    still.route, still.trajectory, still.estimate = [[0, 0], [0, 9]], [[0, 0, 1], [1, 0, 2]], [[0, 1], [0, 2]]
+    assert error_walked([still]) is None  # a perfect estimate tells nothing
 
 
 def _quiet_robot(city=5):

@@ -8,6 +8,9 @@ Each rate stands beside its 95 % interval (`citywalker.stats`), since a group re
 - pedestrians: episodes that ended touching a pedestrian (Wilson) and contacts per km walked (exact Poisson);
 - the red-light stop layer (`+stop` planners): seconds it held the robot, and how many of them were false
   stops (no red crossing of the route within `FALSE_STOP_M` by the simulator's truth);
+- the share of the position error walked: over every step, the robot's true offset across the route regressed
+  on its estimate's error across the route (through the origin, sign flipped): 1 = it walks all of the error
+  (it keeps its belief on the route line), 0 = the images keep it where it should be whatever it believes;
 - time to goal and path / route length over successes.
 """
 
@@ -19,8 +22,37 @@ from typing import Any
 import numpy as np
 
 from citywalker.atomic import atomic_path
+from citywalker.geometry import polyline_nearest
 from citywalker.sim.planner import ROUTE_KINDS
 from citywalker.stats import rate_interval, share_interval
+
+
+def sideways(result) -> tuple[np.ndarray, np.ndarray]:
+    """(offset, error): per step of an episode, the robot's true offset across its route (metres, + = left of
+    the direction of travel) and the error of its estimate across the route there (estimate − truth)."""
+    route = np.asarray(result.route, dtype=np.float64).reshape(-1, 2)
+    truth = np.asarray(result.trajectory, dtype=np.float64).reshape(-1, 3)[:, 1:3]
+    est = np.asarray(result.estimate, dtype=np.float64).reshape(-1, 2)
+    offset, error = [], []
+    for p, q in zip(truth[: len(est)], est, strict=True):
+        if len(route) < 2 or not np.all(np.isfinite(q)):
+            continue
+        foot, _, _, tangent = polyline_nearest(route, p)
+        normal = np.array([-tangent[1], tangent[0]])
+        offset.append(float(normal @ (p - foot)))
+        error.append(float(normal @ (q - p)))
+    return np.asarray(offset), np.asarray(error)
+
+
+def error_walked(results: list, min_error_m: float = 0.1) -> float | None:
+    """The share of the estimate's sideways error the robots walked (see the module docstring); None when the
+    errors are too small to tell (RMS below `min_error_m`, e.g. a perfect GPS)."""
+    pairs = [sideways(r) for r in results]
+    off = np.concatenate([p[0] for p in pairs]) if pairs else np.zeros(0)
+    err = np.concatenate([p[1] for p in pairs]) if pairs else np.zeros(0)
+    if len(err) == 0 or float(np.sqrt(np.mean(err**2))) < min_error_m:
+        return None
+    return float(-(off @ err) / (err @ err))
 
 
 def _share(k: int, n: int) -> dict[str, Any]:
@@ -61,6 +93,7 @@ def summarise(results: list) -> list[dict[str, Any]]:
                     "contacts_per_km_ci": rate_interval(contacts, km),
                     "guard_stop_s": stop_s,
                     "guard_false_stop_s": sum(r.guard_false_stop_s for r in rs),
+                    "error_walked": error_walked(rs),
                     "time_to_goal": float(np.mean([r.time for r in ok])) if ok else None,
                     "path_length_ratio": float(np.mean([r.path_length / r.route_length for r in ok])) if ok else None,
                     "steps_per_s": sum(r.steps for r in rs) / max(1e-9, sum(r.wall_s for r in rs)),
@@ -84,7 +117,7 @@ def _pct(share: dict[str, Any]) -> str:
 def headline_table(rows: list[dict[str, Any]]) -> str:
     """Per planner and GPS level, all routes: success, red lights (of the episodes that met red), pedestrians."""
     cols = ["planner", "GPS σ (m)", "episodes", "success (95 % CI)", "met red", "crossed on red (of met red)"]
-    cols += ["pedestrian contact", "contacts / km (95 % CI)", "stop layer held (false) s"]
+    cols += ["pedestrian contact", "contacts / km (95 % CI)", "error walked", "stop layer held (false) s"]
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     for r in rows:
         if r["group"] != "all":
@@ -95,9 +128,10 @@ def headline_table(rows: list[dict[str, Any]]) -> str:
             per_km = f"{r['contacts_per_km']:.2f} ({lo:.2f}–{hi:.2f})"
         held = f"{r['guard_stop_s']:.0f} ({r['guard_false_stop_s']:.0f})" if r["guard_stop_s"] else "—"
         red = r["red_light"]
+        walked = "—" if r["error_walked"] is None else f"{100 * r['error_walked']:.0f} %"
         lines.append(
             f"| {r['planner']} | {r['gps_noise']:g} | {r['episodes']} | {_pct(r['success'])} | {red['n']} "
-            f"| {_pct(red)} | {_pct(r['pedestrian_contact'])} | {per_km} | {held} |"
+            f"| {_pct(red)} | {_pct(r['pedestrian_contact'])} | {per_km} | {walked} | {held} |"
         )
     return "\n".join(lines) + "\n"
 
