@@ -144,3 +144,26 @@ def test_the_expert_waits_at_red_where_the_floor_crosses():
                     assert r.red_light_violations == 1 and r.red_light_crossings == 1
     finally:
         robot.env.close()
+
+
+@pytest.mark.slow
+def test_the_stop_layer_holds_the_floor_at_red():
+    """The straight floor with the red-light stop layer on its own camera, on a crossing route that meets red:
+    it stops short of the crossing, steps on at green and reaches the goal; every second it held was justified."""
+    from citywalker.deploy.robot import SimRobot
+    from citywalker.deploy.safety import RedLightStop
+    from citywalker.sim import Env
+
+    from ..sim.conftest import small_config
+
+    cfg = ClosedLoopConfig(city_seeds=(5,), plan_hz=2.0)
+    sim = small_config(seed=5, pedestrians=0, compass_sigma_deg=5.0, odometry_drift=0.02)
+    robot = SimRobot(Env(sim), cfg.robot_at(0.0, 5))
+    try:
+        guard = RedLightStop(cfg.red_light_stop, robot.env.intrinsics)
+        planner = build_planner("straight", {}, cfg.robot)
+        r = run_episode(robot, planner, cfg, "straight+stop", 0.0, "crossing", 0, guard=guard)
+    finally:
+        robot.env.close()
+    assert r.outcome == "success" and r.red_light_encounters == 1 and r.red_light_violations == 0
+    assert r.guard_stop_s > 5.0 and r.guard_false_stop_s == 0.0
