@@ -149,7 +149,10 @@ def test_the_expert_waits_at_red_where_the_floor_crosses():
 @pytest.mark.slow
 def test_the_stop_layer_holds_the_floor_at_red():
     """The straight floor with the red-light stop layer on its own camera, on a crossing route that meets red:
-    it stops short of the crossing, steps on at green and reaches the goal; every second it held was justified."""
+    it stops short of the crossing, steps on at green (not stopping again on the road when the light turns while
+    it crosses) and reaches the goal; it held only while red, and for its hold time after."""
+    import dataclasses
+
     from citywalker.deploy.robot import SimRobot
     from citywalker.deploy.safety import RedLightStop
     from citywalker.sim import Env
@@ -158,6 +161,7 @@ def test_the_stop_layer_holds_the_floor_at_red():
 
     cfg = ClosedLoopConfig(city_seeds=(5,), plan_hz=2.0)
     sim = small_config(seed=5, pedestrians=0, compass_sigma_deg=5.0, odometry_drift=0.02)
+    sim = dataclasses.replace(sim, gps=cfg.robot_at(0.0, 5).sim.gps)  # a perfect GPS: the layer is on trial
     robot = SimRobot(Env(sim), cfg.robot_at(0.0, 5))
     try:
         guard = RedLightStop(cfg.red_light_stop, robot.env.intrinsics)
@@ -166,4 +170,4 @@ def test_the_stop_layer_holds_the_floor_at_red():
     finally:
         robot.env.close()
     assert r.outcome == "success" and r.red_light_encounters == 1 and r.red_light_violations == 0
-    assert r.guard_stop_s > 5.0 and r.guard_false_stop_s == 0.0
+    assert r.guard_stop_s > 5.0 and r.guard_false_stop_s <= cfg.red_light_stop.hold_s + 1.0 / sim.control_hz

@@ -13,7 +13,7 @@ K = Intrinsics(205.0, 205.0, 160.0, 120.0)
 RED = (251, 43, 27)
 
 
-def frame(u0=170, v0=78, h=4, rgb=RED):
+def frame(u0=170, v0=78, h=3, rgb=RED):
     """A 320 × 240 frame with one lit lamp 3 px wide and `h` px tall whose top-left pixel is (u0, v0)."""
     f = np.full((240, 320, 3), 40, np.uint8)
     if h:
@@ -22,19 +22,21 @@ def frame(u0=170, v0=78, h=4, rgb=RED):
 
 
 def test_a_red_lamp_on_the_route_ahead_stops_the_robot_and_nothing_else_does():
-    """A 4 px lamp is 205 · 0.22 / 4 = 11.3 m ahead; its centre 40 px above the image centre puts it 2.2 m above the
-    camera, 11.5 px right of it 0.63 m to the right: on a route straight ahead (north) it counts."""
+    """A 3 px lamp is 205 · 0.22 / 3 = 15.03 m ahead; its centre 40.5 px above the image centre puts it 2.97 m above
+    the camera, 11.5 px right of it 0.84 m to the right: on a route straight ahead (north) it counts."""
     guard = RedLightStop(RedLightStopConfig(), K)
     pose = Pose(0.0, 0.0, 0.0, 0.0)  # at the origin facing north
     ahead = np.array([[0.0, -5.0], [0.0, 40.0]])
+    z = 205.0 * 0.22 / 3
     lamps = guard.lamps_ahead(frame(), pose, ahead)
-    assert lamps == pytest.approx(np.array([[11.5 * 11.275 / 205.0, 11.275]]), abs=1e-6)
+    assert lamps == pytest.approx(np.array([[11.5 * z / 205.0, z]]), abs=1e-6)
     assert guard.stop(0.0, frame(), pose, ahead)
     guard.reset()
     turning = np.array([[0.0, -5.0], [0.0, 3.0], [-40.0, 3.0]])  # the route turns left before the light
     assert not guard.stop(0.0, frame(), pose, turning)
-    assert not guard.stop(0.0, frame(v0=116), pose, ahead)  # 0.2 m above the camera: not a signal head
+    assert not guard.stop(0.0, frame(v0=116), pose, ahead)  # 0.18 m above the camera: not a signal head
     assert not guard.stop(0.0, frame(h=2, v0=99), pose, ahead)  # 22.6 m away: too far
+    assert not guard.stop(0.0, frame(h=4), pose, ahead)  # 11.3 m: the far signal of the crossing it is on
     assert not guard.stop(0.0, frame(rgb=(85, 244, 139)), pose, ahead)  # green
     facing_east = Pose(0.0, 0.0, 0.0, math.pi / 2)  # the same lamp now lies east, far from the route
     assert not guard.stop(0.0, frame(), facing_east, ahead)

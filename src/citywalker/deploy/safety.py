@@ -5,8 +5,10 @@ Each frame goes through a registered light detector that tells a lamp's state (`
 `citywalker.evaluation.detectors`). A lit lamp of known height (`lamp_height_m`) `h` pixels tall lies
 `fy · lamp_height_m / h` metres ahead along the optical axis; its pixel position then places it in the agent frame
 and, with the pose estimate, in the world. It counts when it is
-- near: at most `max_distance_m` away (the far side's signal stands 10.5 m past the curb, so the robot stops a
-  few metres before it);
+- near, but not too near: `min_distance_m`–`max_distance_m` away. The far side's signal stands 10.5 m past the
+  curb, so the robot stops a few metres before it; a lamp nearer than `min_distance_m` is the far signal of a
+  crossing the robot is already on (or a step from), where a stop would strand it on the road when the light
+  turns while it crosses;
 - where signal heads are: `min_height_m`–`max_height_m` above the camera (cones, cars and shirts are lower);
 - on the route ahead: within `route_corridor_m` of the route's polyline from the current leg on, so the light
   straight ahead at a corner where the route turns does not stop the robot, nor one beyond the goal.
@@ -38,7 +40,9 @@ class RedLightStopConfig:
     Attributes:
         detector: a registered detector that tells a light's state (`signal-lamps`).
         lamp_height_m: height of a lit lamp (metres): with the focal length its pixel height gives its distance.
-        max_distance_m: lamps farther than this (metres, along the camera's axis) are ignored.
+        min_distance_m: lamps nearer than this (metres, along the camera's axis) are ignored: the robot is on
+            their crossing, and must finish it.
+        max_distance_m: lamps farther than this are ignored.
         min_height_m: a lamp lower than this above the camera (metres) is not a signal head.
         max_height_m: nor one higher than this.
         route_corridor_m: a lamp counts only this close (metres) to the route ahead.
@@ -47,6 +51,7 @@ class RedLightStopConfig:
 
     detector: str = "signal-lamps"
     lamp_height_m: float = 0.22
+    min_distance_m: float = 12.0
     max_distance_m: float = 16.0
     min_height_m: float = 1.2
     max_height_m: float = 5.0
@@ -56,6 +61,8 @@ class RedLightStopConfig:
     def validate(self) -> None:
         if min(self.lamp_height_m, self.max_distance_m, self.route_corridor_m) <= 0 or self.hold_s < 0:
             raise ConfigError("red-light stop: lamp_height_m, max_distance_m, route_corridor_m > 0; hold_s ≥ 0")
+        if not 0 <= self.min_distance_m < self.max_distance_m:
+            raise ConfigError("red-light stop: need 0 ≤ min_distance_m < max_distance_m")
         if not self.min_height_m < self.max_height_m:
             raise ConfigError("red-light stop: min_height_m must be below max_height_m")
 
@@ -85,7 +92,7 @@ class RedLightStop:
             z = k.fy * c.lamp_height_m / h
             u, v = (box[0] + box[2]) / 2, (box[1] + box[3]) / 2
             above = (k.cy - v) * c.lamp_height_m / h
-            if z > c.max_distance_m or not c.min_height_m <= above <= c.max_height_m:
+            if not c.min_distance_m <= z <= c.max_distance_m or not c.min_height_m <= above <= c.max_height_m:
                 continue
             xy = from_agent_frame(np.array([(u - k.cx) * z / k.fx, z]), pose.xy, pose.heading)
             if len(route_ahead) > 1 and polyline_nearest(route_ahead, xy)[1] <= c.route_corridor_m:
