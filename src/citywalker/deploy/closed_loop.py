@@ -132,12 +132,14 @@ class ClosedLoopConfig:
             raise ConfigError("city_seeds must name one or more different cities")
         self.red_light_stop.validate()
 
-    def robot_at(self, gps_noise: float, city: int) -> SimRobotConfig:
-        """The robot in `city` with its GPS model scaled to white-noise σ = `gps_noise` (bias σ in the same ratio)."""
+    def robot_at(self, gps_noise: float, city: int | None = None) -> SimRobotConfig:
+        """The robot in `city` (default: its own `sim.seed`) with its GPS model scaled to white-noise σ = `gps_noise`
+        (bias σ in the same ratio)."""
         gps = self.robot.sim.gps
         ratio = gps.bias_sigma_m / gps.sigma_m if gps.sigma_m > 0 else 0.0
         scaled = dataclasses.replace(gps, sigma_m=gps_noise, bias_sigma_m=ratio * gps_noise)
-        return dataclasses.replace(self.robot, sim=dataclasses.replace(self.robot.sim, gps=scaled, seed=int(city)))
+        seed = int(self.robot.sim.seed if city is None else city)
+        return dataclasses.replace(self.robot, sim=dataclasses.replace(self.robot.sim, gps=scaled, seed=seed))
 
     def episode_settings(self) -> dict[str, Any]:
         """What changes an episode's outcome besides its planner: the run's identity (`citywalker.provenance`)."""
