@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from citywalker.cli.common import Stopwatch, add_command, add_threads_option, set_threads
+from citywalker.config import ConfigError
 
 
 def register(sub) -> None:
@@ -18,9 +19,18 @@ def register(sub) -> None:
         "closed-loop",
         help="closed-loop benchmark in the simulator: success, red lights, pedestrian contacts (95 % CIs), time",
         example="citywalker closed-loop --checkpoint runs/best.ckpt --planners policy straight expert policy+stop "
-        "--episodes 18 --gps-noise 0 2.5 5 --city-seed 901 902 --out cl/",
+        "--episodes 18 --gps-noise 0 2.5 5 --city-seed 901 902 --out cl/\n"
+        "  citywalker closed-loop --checkpoint cw.ckpt --planners policy vint nomad straight "
+        "--planner-checkpoint vint=vint.ckpt nomad=nomad.ckpt --out cl/",
     )
     p.add_argument("--checkpoint", type=Path, default=None, help="policy checkpoint (needed for the policy planner)")
+    p.add_argument(
+        "--planner-checkpoint",
+        nargs="*",
+        default=[],
+        metavar="NAME=CKPT",
+        help="checkpoints of other planners, e.g. vint=vint.ckpt nomad=nomad.ckpt (run on a topological map)",
+    )
     p.add_argument("--episodes", type=int, default=d.episodes, help="episodes per planner and GPS level")
     p.add_argument("--gps-noise", type=float, nargs="+", default=list(d.gps_noise), help="GPS σ levels (m)")
     p.add_argument(
@@ -30,7 +40,8 @@ def register(sub) -> None:
         "--planners",
         nargs="+",
         default=list(d.planners),
-        help="registered planners (policy, straight, expert, …); NAME+stop adds the red-light stop layer",
+        help="registered planners (policy, straight, expert, gnm, vint, nomad, …); NAME+stop adds the red-light stop "
+        "layer",
     )
     p.add_argument(
         "--position-source",
@@ -100,7 +111,13 @@ def run(args) -> int:
 
     watch = Stopwatch()
     set_threads(args)
-    rows = run_closed_loop(config_from_args(args), args.checkpoint, args.out)
+    named = {}
+    for item in args.planner_checkpoint:
+        name, sep, path = item.partition("=")
+        if not sep or not name or not path:
+            raise ConfigError(f"--planner-checkpoint wants NAME=CKPT, got {item!r}")
+        named[name] = path
+    rows = run_closed_loop(config_from_args(args), args.checkpoint, args.out, checkpoints=named)
     print((args.out / "closed_loop.md").read_text())
     best = ", ".join(
         f"{r['planner']} σ={r['gps_noise']:g}: {100 * r['success_rate']:.0f} %" for r in rows if r["group"] == "all"

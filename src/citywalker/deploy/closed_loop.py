@@ -218,6 +218,8 @@ def run_episode(
     estimator = build_estimator(cfg.position_source, robot.geo, **kwargs)
     if hasattr(planner, "bind"):  # a privileged planner (the expert) reads the episode's truth
         planner.bind(robot)
+    if callable(getattr(planner, "prepare", None)):  # a topological map of the route, recorded beforehand
+        planner.prepare(robot.env)
     planner.reset()
     if guard is not None:
         guard.reset()
@@ -281,8 +283,16 @@ def load_done(path: Path) -> dict[tuple, EpisodeResult]:
     return done
 
 
-def run_closed_loop(cfg: ClosedLoopConfig, checkpoint: str | Path | None, out_dir: str | Path, progress: bool = True):
+def run_closed_loop(
+    cfg: ClosedLoopConfig,
+    checkpoint: str | Path | None,
+    out_dir: str | Path,
+    progress: bool = True,
+    checkpoints: dict[str, str | Path] | None = None,
+):
     """Run every (city, noise level, episode, planner) not yet in `out_dir/episodes.jsonl`; write the reports.
+    `checkpoint` is the `policy` planner's; `checkpoints` those of other planners by name (`vint`, …); a `+stop`
+    planner takes its base planner's.
     Returns the summary rows."""
     from tqdm import tqdm
 
@@ -294,10 +304,11 @@ def run_closed_loop(cfg: ClosedLoopConfig, checkpoint: str | Path | None, out_di
     out.mkdir(parents=True, exist_ok=True)
     claim(out / "identity.json", Identity("closed-loop run", cfg.episode_settings()), hint)
     planners: dict[str, Any] = {}
+    ckpts = {**(checkpoints or {}), **({"policy": checkpoint} if checkpoint is not None else {})}
     for name in cfg.planners:
         base = base_planner(name)
-        options = {"checkpoint": str(checkpoint)} if base == "policy" else {}
-        inputs = {"checkpoint": file_digest(checkpoint)} if base == "policy" else {}
+        options = {"checkpoint": str(ckpts[base])} if base in ckpts else {}
+        inputs = {"checkpoint": file_digest(ckpts[base])} if base in ckpts else {}
         claim(out / f"planner-{name}.json", Identity(f"{name} planner", {"name": name}, inputs), hint)
         planners[name] = build_planner(base, options, cfg.robot)
     jobs = [

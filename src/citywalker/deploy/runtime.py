@@ -3,8 +3,10 @@ control → command. The same loop drives a real robot and the simulator.
 
 The planner may run slower than the controller (`plan_hz`): between plans the latest waypoints are carried over
 into the robot's current agent frame, and the controller's frame timeout applies to the age of the frame the plan
-was made from. Bad or stale input never crashes the loop: the robot is stopped and the step says why. A `guard`
-(`citywalker.deploy.safety.RedLightStop`) may hold the robot whatever the plan says (status `red_light`).
+was made from. A plan is made only from a frame newer than the last plan's, so a camera slower than the control
+loop carries plans over instead of re-planning on the same frame. Bad or stale input never crashes the loop: the
+robot is stopped and the step says why. A `guard` (`citywalker.deploy.safety.RedLightStop`) may hold the robot
+whatever the plan says (status `red_light`).
 """
 
 from __future__ import annotations
@@ -62,6 +64,8 @@ class Runtime:
         self._replan = True
 
     def _due(self, t: float) -> bool:
+        if self.plan is not None and t <= self.plan.t:
+            return False  # no frame since the last plan (a camera slower than the control loop): carry it over
         return self._replan or self.plan is None or t - self.plan.t >= self.plan_period - 1e-9
 
     def step(self) -> Step:
