@@ -116,7 +116,7 @@ def record(ctx: Context) -> dict[str, Any]:
 
     walks = walk_job(ctx)
     specs = walks.videos()
-    todo = [s for s in specs if not _walk_done(walks.out, s["stem"])]
+    todo = [s for s in specs if not _walk_done(walks.out, s["stem"], walks.hide_intrinsics)]
     experts = [expert_job(ctx), expert_job(ctx, test=True)]
     items: list[tuple[str, Any]] = [("expert", e) for e in experts] + [("walk", (walks, s)) for s in todo]
     # the bar counts frames: a video's are known, an expert run's estimated from the routes' mean length (~75 m)
