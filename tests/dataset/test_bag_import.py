@@ -12,6 +12,7 @@ import pytest
 from citywalker.cli import main
 from citywalker.dataset.bag import BagTopics, import_bag
 from citywalker.dataset.format import Dataset, DatasetError
+from citywalker.sim.camera import intrinsics_of
 
 pytestmark = pytest.mark.slow
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
@@ -114,7 +115,7 @@ def _write(steps, camera, path, ros2: bool):
             writer.write(conns[kind], int((epoch + t) * 1e9), ser(msg, typ))
 
         h, w = camera.height, camera.width
-        fx = camera.fx
+        fx = intrinsics_of(camera).fx
         roi = m["sensor_msgs/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)
         k = np.array([fx, 0, w / 2, 0, fx, h / 2, 0, 0, 1], dtype=np.float64)
         info_kw = {"D": np.zeros(5), "K": k, "R": np.eye(3).ravel(), "P": np.zeros(12)}
@@ -197,7 +198,7 @@ def _check_against_truth(ds: Dataset, cid: str, steps, camera):
     cos = np.sum(forward * step[moving], axis=1) / np.linalg.norm(step[moving], axis=1)
     assert np.median(cos) > 0.95
     rec = ds.record(cid)
-    assert rec.intrinsics is not None and rec.intrinsics.fx == pytest.approx(camera.fx)
+    assert rec.intrinsics is not None and rec.intrinsics.fx == pytest.approx(intrinsics_of(camera).fx)
     assert (rec.width, rec.height) == (camera.width, camera.height)
     gps = np.loadtxt(ds.path("gps", cid), delimiter=",", skiprows=1)
     fixes = [s[2] for s in steps if s[2] is not None]

@@ -1,6 +1,6 @@
 """ONNX export: ONNX Runtime against torch on the same inputs (waypoints and arrival logits ≤ 1e-4) for the tiny
-encoder, EfficientNet-Lite0 and the paper's DINOv2-B + 16 × 768 network (random weights from its config); the
-manifest, the CLI, int8 quantisation and the errors."""
+encoder (also with a stop head: its logits), EfficientNet-Lite0 and the paper's DINOv2-B + 16 × 768 network
+(random weights from its config); the manifest, the CLI, int8 quantisation and the errors."""
 
 from __future__ import annotations
 
@@ -68,6 +68,23 @@ def test_tiny_export_matches_torch_and_records_the_spec(tmp_path):
     nav = Navigator(policy, step_length=1.0)
     plan = nav.plan(0.0, np.zeros((72, 96, 3), np.uint8), Pose(0.0, 0.0, 0.0, 0.0), np.array([0.0, 20.0]))
     assert plan.waypoints.shape == (5, 2) and 0.0 <= plan.arrival_prob <= 1.0
+
+
+def test_stop_head_is_exported_and_stops_the_navigator(tmp_path):
+    model_cfg = ModelConfig(width=32, depth=1, heads=2, ff_dim=64, stop_head=True)
+    ckpt = _checkpoint(tmp_path / "stop.ckpt", EncoderConfig("tiny", {"dim": 32}), model_cfg, 32)
+    export_onnx(ckpt, tmp_path / "stop-onnx", frame=(72, 96))
+    ref, onnx = citywalker.load_policy(str(ckpt)), citywalker.load_policy(str(tmp_path / "stop-onnx"))
+    obs, coords = torch.randn(3, 5, 32, generator=torch.Generator().manual_seed(2)), torch.randn(3, 6, 2)
+    a, b = ref.outputs(obs, coords), onnx.outputs(obs, coords)
+    assert b.stop_logits is not None and b.stop_logits.shape == (3, 1)
+    assert float((a.stop_logits - b.stop_logits).abs().max()) <= 1e-4
+    assert float((a.waypoints - b.waypoints).abs().max()) <= 1e-4
+    # a threshold below the stop probability: the exported policy's plan stands like the torch one's
+    frame, pose, goal = np.zeros((72, 96, 3), np.uint8), Pose(0.0, 0.0, 0.0, 0.0), np.array([0.0, 20.0])
+    plans = [Navigator(p, step_length=1.0, stop_threshold=0.0).plan(0.0, frame, pose, goal) for p in (ref, onnx)]
+    assert all(np.allclose(p.waypoints, 0.0) and p.stop_prob is not None for p in plans)
+    assert abs(plans[0].stop_prob - plans[1].stop_prob) <= 1e-4
 
 
 def test_efficientnet_lite0_export_matches_torch(tmp_path):

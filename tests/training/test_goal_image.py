@@ -61,3 +61,13 @@ def test_train_each_family_from_its_config(walks, tmp_path, family):
                    init_from=run.last_checkpoint, progress=False)  # fmt: skip
         after = torch.load(ft.last_checkpoint, weights_only=True)["state_dict"]
         assert set(after) == set(before) and any(not torch.equal(before[k], after[k]) for k in before)
+        from citywalker.config import ConfigError
+        from citywalker.training.config import finetune_config
+
+        ft_file = tmp_path / "ft.yaml"
+        ft_file.write_text(f"data: {{datasets: [{ds.root}]}}\n")
+        ft_cfg = finetune_config(ft_file, run.last_checkpoint)  # family and network come from the checkpoint
+        assert ft_cfg.family == family and ft_cfg.network == policy.config.network
+        ft_file.write_text(f"model: {{stop_head: true}}\ndata: {{datasets: [{ds.root}]}}\n")
+        with pytest.raises(ConfigError, match="stop head is a CityWalker option"):
+            finetune_config(ft_file, run.last_checkpoint)

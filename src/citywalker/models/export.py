@@ -7,6 +7,7 @@ The folder:
 ```
 encoder.onnx           pixels (B, 3, h, w) float32, the network input after preprocessing → features (B, D)
 policy.onnx            obs_features (B, C, D), coords (B, C + 1, 2) → waypoints (B, H, 2), arrival_logits (B, 1)
+                       and, for a model with a stop head (`ModelConfig.stop_head`), stop_logits (B, 1)
 citywalker-onnx.json   format, opset, precision, the checkpoint's PolicyConfig (its spec: label rate, context,
                        horizon, target range, units), the preprocessing (crop, resize, mean, std), the frame size
                        the export was made for and the network input size it gives, the checkpoint's digest
@@ -44,15 +45,17 @@ PRECISIONS = ("fp32", "int8")
 
 
 class _Network(nn.Module):
-    """The network's two run-time outputs (the hallucinated future features are a training signal only)."""
+    """The network's run-time outputs: waypoints, arrival logits and, with a stop head, the stop logits (the
+    hallucinated future features are a training signal only)."""
 
     def __init__(self, model: nn.Module):
         super().__init__()
         self.model = model
 
-    def forward(self, obs_features: torch.Tensor, coords: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(self, obs_features: torch.Tensor, coords: torch.Tensor) -> tuple[torch.Tensor, ...]:
         out = self.model(obs_features, coords)
-        return out.waypoints, out.arrival_logits
+        stop = () if out.stop_logits is None else (out.stop_logits,)
+        return out.waypoints, out.arrival_logits, *stop
 
 
 def _atan2(g, y, x):
@@ -164,7 +167,7 @@ def export_onnx(
                 _Network(policy.model),
                 (obs, coords),
                 ["obs_features", "coords"],
-                ["waypoints", "arrival_logits"],
+                ["waypoints", "arrival_logits", *(["stop_logits"] if cfg.model.stop_head else [])],
             ),
         }
         for part, (module, args, inputs, outputs) in graphs.items():

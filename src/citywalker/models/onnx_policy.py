@@ -17,6 +17,7 @@ import torch
 from citywalker.config import from_dict
 from citywalker.errors import MissingDependencyError
 from citywalker.models.checkpoint import PolicyConfig
+from citywalker.models.citywalker import ModelOutput
 from citywalker.models.encoders import preprocess as pp
 from citywalker.models.onnx_format import ExportError, read_manifest
 from citywalker.models.policy_api import Predicts
@@ -99,14 +100,22 @@ class OnnxPolicy(Predicts):
         key = self.config.encoder_key
         return key if self.precision == "fp32" else f"{key}-{self.precision}"
 
-    def predict_features(self, obs_features: torch.Tensor, coords: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(B, C, D) encoded frames t−C+1 … t, (B, C + 1, 2) coords → waypoints (B, H, 2), arrival logits (B, 1)."""
+    def outputs(self, obs_features: torch.Tensor, coords: torch.Tensor) -> ModelOutput:
+        """(B, C, D) encoded frames, (B, C + 1, 2) coords → the exported outputs as a `ModelOutput`, like
+        `Policy.outputs`: the stop logits with a stop head; `future_features` is empty (B, 0, D), the export
+        leaves that training signal out."""
         feeds = {
             "obs_features": np.ascontiguousarray(obs_features.detach().cpu().float().numpy()),
             "coords": np.ascontiguousarray(coords.detach().cpu().float().numpy()),
         }
-        waypoints, logits = self.network.run(None, feeds)
-        return torch.from_numpy(waypoints), torch.from_numpy(logits)
+        waypoints, logits, *stop = (torch.from_numpy(a) for a in self.network.run(None, feeds))
+        none = obs_features.new_zeros(obs_features.shape[0], 0, obs_features.shape[-1])
+        return ModelOutput(waypoints, logits, none, stop[0] if stop else None)
+
+    def predict_features(self, obs_features: torch.Tensor, coords: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(B, C, D) encoded frames t−C+1 … t, (B, C + 1, 2) coords → waypoints (B, H, 2), arrival logits (B, 1)."""
+        out = self.outputs(obs_features, coords)
+        return out.waypoints, out.arrival_logits
 
 
 def load_onnx_policy(folder: str | Path, threads: int | None = None) -> OnnxPolicy:
