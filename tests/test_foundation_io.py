@@ -108,3 +108,11 @@ def test_dataset_refuses_unknown_version(tmp_path):
         Dataset(tmp_path)
     with pytest.raises(DatasetError, match="missing"):
         Dataset(tmp_path / "nope")
+
+
+def test_nearest_rows_by_hand():
+    from citywalker.trajectory import nearest_rows
+
+    times = np.array([0.0, 1.0, 2.0, 4.0])
+    want = np.array([-1.0, 0.4, 0.5, 0.6, 3.0, 3.1, 9.0])
+    assert nearest_rows(times, want).tolist() == [0, 0, 0, 1, 2, 3, 3]  # a tie takes the earlier row

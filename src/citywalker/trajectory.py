@@ -61,6 +61,14 @@ class Trajectory:
         return Trajectory(self.t[start:stop], self.poses[start:stop])
 
 
+def nearest_rows(times: np.ndarray, want: np.ndarray) -> np.ndarray:
+    """For each time in `want`, the row of the sorted, non-empty `times` nearest to it (the earlier row on a tie)."""
+    times, want = np.asarray(times), np.asarray(want)
+    j = np.searchsorted(times, want)
+    lo, hi = np.clip(j - 1, 0, len(times) - 1), np.clip(j, 0, len(times) - 1)
+    return np.where(np.abs(times[lo] - want) <= np.abs(times[hi] - want), lo, hi)
+
+
 def _parse_rows(path: Path, ncols: int) -> np.ndarray:
     rows = []
     try:

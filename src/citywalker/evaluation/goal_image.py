@@ -21,13 +21,12 @@ from citywalker.dataset.format import Dataset, DatasetError
 from citywalker.dataset.frames import FrameReader
 from citywalker.evaluation.baselines import arrival_steps_of
 from citywalker.models.encoders.pixels import as_images
+from citywalker.trajectory import nearest_rows
 
 
 def context_rows(times: np.ndarray, t: float, context: int, rate_hz: float) -> np.ndarray:
     """(context,) pose rows nearest the times t − (context − 1 − i) / rate of a clip's pose times (sorted)."""
-    want = t - np.arange(context - 1, -1, -1) / rate_hz
-    idx = np.clip(np.searchsorted(times, want), 1, len(times) - 1)
-    return np.where(np.abs(times[idx - 1] - want) <= np.abs(times[idx] - want), idx - 1, idx)
+    return nearest_rows(times, t - np.arange(context - 1, -1, -1) / rate_hz)
 
 
 def check_goal_image_policy(policy, evalset: EvalSet, name: str) -> None:

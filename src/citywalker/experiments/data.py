@@ -106,12 +106,11 @@ def training_view(ctx: Context, point: Point, out: Path) -> Path:
 def true_poses(src: Path, truth: dict[str, Path], dst: Path) -> None:
     """`dst/poses/<clip>.tum`: for every pose row of `src` (the frames its labels and features belong to), the
     true camera pose of that frame, so that only the labels change."""
-    from citywalker.trajectory import Trajectory, read_tum, write_tum
+    from citywalker.trajectory import Trajectory, nearest_rows, read_tum, write_tum
 
     for clip, gt_path in truth.items():
         labels, gt = read_tum(src / "poses" / f"{clip}.tum"), read_tum(gt_path)
-        rows = np.searchsorted(gt.t, labels.t).clip(1, len(gt.t) - 1)
-        rows -= (np.abs(gt.t[rows - 1] - labels.t) < np.abs(gt.t[rows] - labels.t)).astype(rows.dtype)
+        rows = nearest_rows(gt.t, labels.t)
         off = np.abs(gt.t[rows] - labels.t).max()
         if off > 1e-3:
             raise ConfigError(f"{gt_path}: no true pose within 1 ms of a label row of {clip} (off by {off:.3f} s)")

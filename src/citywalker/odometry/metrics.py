@@ -12,7 +12,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from citywalker.geometry import invert_pose
-from citywalker.trajectory import Trajectory
+from citywalker.trajectory import Trajectory, nearest_rows
 
 MAX_TIME_DIFF = 0.01  # seconds: estimate and ground-truth rows closer than this are the same instant
 
@@ -64,9 +64,7 @@ def umeyama(x: np.ndarray, y: np.ndarray, with_scale: bool = True) -> Sim3:
 
 def associate(est: Trajectory, gt: Trajectory, max_diff: float = MAX_TIME_DIFF) -> tuple[np.ndarray, np.ndarray]:
     """Index pairs (i_est, i_gt) of rows at the same time (nearest ground-truth row within max_diff seconds)."""
-    j = np.searchsorted(gt.t, est.t)
-    lo, hi = np.clip(j - 1, 0, len(gt) - 1), np.clip(j, 0, len(gt) - 1)
-    j = np.where(np.abs(gt.t[lo] - est.t) <= np.abs(gt.t[hi] - est.t), lo, hi)
+    j = nearest_rows(gt.t, est.t)
     ok = np.abs(gt.t[j] - est.t) <= max_diff
     i = np.nonzero(ok)[0]
     j = j[ok]
