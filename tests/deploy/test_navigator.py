@@ -47,6 +47,23 @@ def test_matches_the_policy_on_the_five_context_frames(policy, dt):
     assert plan.waypoints.shape == (5, 2)
 
 
+def test_a_hold_by_a_safety_layer_does_not_enter_the_history(policy):
+    """Walked north at 1 m/s for 6 s, held 20 s at (0, 6), released: the model sees the walk before the hold
+    (hand-worked below) as if it had just ended here, not 4 s of standing."""
+    nav = Navigator(policy, step_length=1.0)
+    frames = frames_seq(8)
+    walk_north(nav, frames[:7], dt=1.0)  # plans at t = 0 … 6 s, the last at (0, 6)
+    t = 26.0
+    nav.resume_after_hold(t, pose_t=t)
+    plan = nav.plan(t, frames[7], Pose(t, 0.0, 6.0, 0.0), np.array([3.0, 20.0]))
+    # the history moved 20 s on: slots t−4 … t−1 read the walk's positions at 2 … 5 s (0, −4 … −1 m from here)
+    # and its frames, the slot t the current pose and frame; target (3, 20) from (0, 6): 3 right, 14 ahead
+    x = torch.from_numpy(np.stack([frames[i] for i in (2, 3, 4, 5, 7)])).permute(0, 3, 1, 2).float()[None] / 255
+    coords = torch.tensor([[[0, -4], [0, -3], [0, -2], [0, -1], [0, 0], [3, 14]]], dtype=torch.float32)
+    wp, _ = policy.predict(x, coords)
+    np.testing.assert_allclose(plan.waypoints, wp[0].numpy(), rtol=1e-5, atol=1e-6)
+
+
 def test_encodes_only_the_newest_frame(policy):
     calls = []
     enc = policy.encoder

@@ -3,6 +3,7 @@
 import math
 
 import numpy as np
+import pytest
 from gps_fix import GEO, Fix
 
 from citywalker.deploy import (
@@ -97,7 +98,7 @@ def test_ros2_bridge_example_compiles_and_imports_where_rclpy_exists():
     assert hasattr(mod.Ros2Robot, "read") and hasattr(mod.Ros2Robot, "command")
 
 
-def test_a_guard_holds_the_robot_and_the_planner_keeps_planning():
+def test_a_guard_holds_the_robot_without_planning_and_the_planner_is_told_on_release():
     class Always:
         def __init__(self):
             self.calls = 0
@@ -107,10 +108,25 @@ def test_a_guard_holds_the_robot_and_the_planner_keeps_planning():
             assert route_ahead.shape == (2, 2)
             return t < 1.0
 
+    class Recording(StraightPlanner):
+        def __init__(self):
+            super().__init__(1.0)
+            self.plans, self.resumed = [], []
+
+        def plan(self, t, frame, pose, goal):
+            self.plans.append(t)
+            return super().plan(t, frame, pose, goal)
+
+        def resume_after_hold(self, t, pose_t):
+            self.resumed.append((t, pose_t))
+
     robot = UnicycleRobot()
     rt, tracker = make(robot, [[0.0, 5.0], [0.0, 10.0]])
+    rt.planner = planner = Recording()
     rt.guard = guard = Always()
     steps = [rt.step() for _ in range(10)]
     held = [s for s in steps if s.status == "red_light"]
-    assert len(held) == 5 and all(s.command.is_stop and s.new_plan for s in held)
+    # 0 … 0.8 s held (5 steps of 0.2 s): stopped, nothing planned; released at 1.0 s: told once, then plans
+    assert len(held) == 5 and all(s.command.is_stop and not s.new_plan for s in held)
+    assert planner.plans[0] == pytest.approx(1.0) and planner.resumed == [(pytest.approx(1.0), pytest.approx(1.0))]
     assert steps[-1].status == "ok" and robot.y > 0.5 and guard.calls == 10

@@ -8,6 +8,7 @@ import torch
 
 from citywalker.config import ConfigError
 from citywalker.models.encoders.base import build_encoder
+from citywalker.models.encoders.efficientnet import grid_mean
 
 
 @pytest.fixture(scope="module")
@@ -72,3 +73,10 @@ def test_mid_grid3_is_mid_then_grid3(encoders):
         got = both(x)
     assert both.dim == 2016 + 3840 == got.shape[1]
     torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("shape, grid", [((2, 5, 14, 14), (3, 6)), ((1, 3, 7, 7), (1, 3)), ((1, 2, 9, 11), (4, 5))])
+def test_grid_means_are_torchs_adaptive_average_pooling(shape, grid):
+    f = torch.rand(*shape, generator=torch.Generator().manual_seed(1))
+    want = torch.nn.functional.adaptive_avg_pool2d(f, grid).flatten(1)
+    torch.testing.assert_close(grid_mean(f, grid), want, rtol=1e-6, atol=1e-6)

@@ -10,7 +10,8 @@ label rate unless given — the model's step units; the predicted waypoints are 
 in metres, spaced `Plan.dt` = one label period apart. Targets farther than the farthest the policy was trained
 with (`spec.target_steps[1]`) are pulled in along their direction. A policy with a stop head
 (`ModelConfig.stop_head`) stands while it says so: when its stop probability reaches `stop_threshold` the
-waypoints are all the current position (the controller stops); the history keeps flowing.
+waypoints are all the current position (the controller stops); the history keeps flowing. A hold by a safety
+layer does not enter the history (`resume_after_hold`).
 
 Inputs are checked every call: frame shape / dtype / range, finite poses, time order, and the age of the pose
 relative to the frame; bad input raises `NavigatorInputError` (stale pose: `StaleInputError`) instead of
@@ -178,6 +179,21 @@ class Navigator:
         self.positions: deque[tuple[float, np.ndarray]] = deque()
         self._frames = _TimeOrder("frame")
         self._last_pose_t = -math.inf
+
+    def resume_after_hold(self, t: float, pose_t: float) -> None:
+        """The robot was held since the last plan by something other than the policy (a safety layer): move the
+        history forward by the held time, so that the context shows the motion before the hold rather than a
+        standstill the policy did not choose — trained on walkers, it keeps standing once its history stands.
+        `t` is the next plan's frame time, `pose_t` its pose time. The robot stood where the last plan saw it,
+        so that plan's frame and position make way for the next plan's."""
+        if not self.features or not self.positions:
+            return
+        shift = min(t - self.features[-1][0], pose_t - self._last_pose_t)
+        if shift <= 0:
+            return
+        self.features = deque((ti + shift, f) for ti, f in list(self.features)[:-1])
+        self.positions = deque((ti + shift, p) for ti, p in list(self.positions)[:-1])
+        self._last_pose_t = self.positions[-1][0] if self.positions else -math.inf
 
     def _encode(self, frame: np.ndarray) -> torch.Tensor:
         x = torch.from_numpy(np.ascontiguousarray(frame)).permute(2, 0, 1).unsqueeze(0)

@@ -6,7 +6,8 @@ into the robot's current agent frame, and the controller's frame timeout applies
 was made from. A plan is made only from a frame newer than the last plan's, so a camera slower than the control
 loop carries plans over instead of re-planning on the same frame. Bad or stale input never crashes the loop: the
 robot is stopped and the step says why. A `guard` (`citywalker.deploy.safety.RedLightStop`) may hold the robot
-whatever the plan says (status `red_light`).
+whatever the plan says (status `red_light`). While it holds, nothing is planned; on release a planner with a
+`resume_after_hold(t, pose_t)` method (the `Navigator`) is told, so that the hold does not enter its history.
 """
 
 from __future__ import annotations
@@ -62,6 +63,7 @@ class Runtime:
         self.plan_period = 0.0 if not plan_hz else 1.0 / plan_hz
         self.plan: Plan | None = None
         self._replan = True
+        self._held = False
 
     def _due(self, t: float) -> bool:
         if self.plan is not None and t <= self.plan.t:
@@ -76,6 +78,20 @@ class Runtime:
             stop = Command(0.0, 0.0, "no_position")
             return Step(reading.t, None, None, False, stop, self.tracker.index, "no_position")
         new_plan, status = False, None
+        guarded = self.guard is not None and not self.tracker.done
+        if guarded and self.guard.stop(reading.frame_t, reading.frame, pose, self.tracker.ahead()):
+            # held whatever the plan says: no plan, so the planner's history does not fill with a standstill
+            # that it did not choose (a policy trained on walkers keeps standing once its history stands)
+            self._held = True
+            self.tracker.update(pose.xy, None)
+            self.robot.command(0.0, 0.0)
+            held = Command(0.0, 0.0, "red_light")
+            return Step(reading.t, pose, self.plan, False, held, self.tracker.index, "red_light")
+        if self._held:
+            self._held, self._replan = False, True
+            resume = getattr(self.planner, "resume_after_hold", None)
+            if resume is not None:
+                resume(reading.frame_t, pose.t)
         if not self.tracker.done and self._due(reading.frame_t):
             try:
                 self.plan = self.planner.plan(reading.frame_t, reading.frame, pose, self.tracker.target(pose.xy))
@@ -88,9 +104,6 @@ class Runtime:
         self.tracker.update(pose.xy, self.plan.arrival_prob if new_plan else None)
         if self.tracker.index != before:
             self._replan = True  # the plan aimed at the old sub-goal (still close by): re-plan next step
-        guarded = status is None and self.guard is not None and not self.tracker.done
-        if guarded and self.guard.stop(reading.frame_t, reading.frame, pose, self.tracker.ahead()):
-            status = stop = "red_light"
         if status is not None:
             command = Command(0.0, 0.0, stop)
         else:

@@ -13,8 +13,9 @@ and, with the pose estimate, in the world. It counts when it is
 - on the route ahead: within `route_corridor_m` of the route's polyline from the current leg on, so the light
   straight ahead at a corner where the route turns does not stop the robot, nor one beyond the goal.
 The robot stays stopped until no such lamp has been seen for `hold_s` seconds (a lamp a few pixels tall drops
-out of single frames). `Runtime(guard=...)` applies it: the planner still plans every step (its history keeps
-flowing), the command is zero with status `red_light`.
+out of single frames). `Runtime(guard=...)` applies it: the command is zero with status `red_light`, and nothing is
+planned while it holds; on release the `Navigator` moves its history past the hold (`resume_after_hold`), since
+a policy whose past positions stand still keeps standing.
 """
 
 from __future__ import annotations

@@ -106,6 +106,9 @@ def quantize_int8(src: Path, dst: Path) -> None:
             str(dst),
             weight_type=QuantType.QInt8,
             per_channel=True,
+            # 7-bit weights: without VNNI, x86's u8·s8 multiply-add saturates its 16-bit sums, which cost a
+            # trained policy 16° of MAOE with 8-bit weights (bench/policy_latency.py --maoe-checkpoint)
+            reduce_range=True,
             op_types_to_quantize=["MatMul", "Gemm"],
             extra_options={"DefaultTensorType": 1},  # float, for nodes shape inference leaves untyped
         )

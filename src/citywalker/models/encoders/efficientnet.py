@@ -62,6 +62,21 @@ class EfficientNetLite0Config:
     pool: Literal["avg", "grid3", "mid", "mid-grid3"] = "avg"
 
 
+def grid_mean(f: torch.Tensor, grid: tuple[int, int]) -> torch.Tensor:
+    """(B, C, H, W) → (B, C · rows · cols): the mean over each cell of a rows × cols grid, cells as
+    `adaptive_avg_pool2d` bounds them (row i spans ⌊iH/rows⌋ … ⌈(i+1)H/rows⌉), flattened channel-major like it.
+    Written out because ONNX export cannot take adaptive pooling over a map whose size it traces as symbolic
+    (EfficientNet's "same" padding is computed from the input); the cell bounds are fixed by the exported size."""
+    rows, cols = grid
+    h, w = int(f.shape[2]), int(f.shape[3])
+    cells = [
+        f[:, :, (i * h) // rows : -(-(i + 1) * h // rows), (j * w) // cols : -(-(j + 1) * w // cols)].mean(dim=(2, 3))
+        for i in range(rows)
+        for j in range(cols)
+    ]
+    return torch.stack(cells, dim=2).flatten(1)
+
+
 @register_encoder("efficientnet-lite0", config=EfficientNetLite0Config)
 @register_encoder("efficientnet-lite0-grid3", config=EfficientNetLite0Config, pool="grid3")
 @register_encoder("efficientnet-lite0-mid", config=EfficientNetLite0Config, pool="mid")
@@ -127,7 +142,7 @@ class EfficientNetLite0(FrameEncoder):
                 maps[HEAD] = net._swish(net._bn1(net._conv_head(f)))
         if self.pool == "avg":
             return maps[HEAD].mean(dim=(2, 3))
-        pooled = [torch.nn.functional.adaptive_avg_pool2d(maps[i], grid).flatten(1) for i, grid in self.taps]
+        pooled = [grid_mean(maps[i], grid) for i, grid in self.taps]
         return torch.cat(pooled, dim=1)  # (B, Σ channels · cells)
 
     def describe(self) -> dict[str, Any]:
