@@ -13,11 +13,11 @@ K = Intrinsics(205.0, 205.0, 160.0, 120.0)
 RED = (251, 43, 27)
 
 
-def frame(u0=170, v0=78, h=3, rgb=RED):
-    """A 320 × 240 frame with one lit lamp 3 px wide and `h` px tall whose top-left pixel is (u0, v0)."""
+def frame(u0=170, v0=78, h=3, rgb=RED, w=3):
+    """A 320 × 240 frame with one lit lamp `w` px wide and `h` px tall whose top-left pixel is (u0, v0)."""
     f = np.full((240, 320, 3), 40, np.uint8)
     if h:
-        f[v0 : v0 + h, u0 : u0 + 3] = rgb
+        f[v0 : v0 + h, u0 : u0 + w] = rgb
     return f
 
 
@@ -38,6 +38,9 @@ def test_a_red_lamp_on_the_route_ahead_stops_the_robot_and_nothing_else_does():
     assert not guard.stop(0.0, frame(h=2, v0=99), pose, ahead)  # 22.6 m away: too far
     assert not guard.stop(0.0, frame(h=4), pose, ahead)  # 11.3 m: the far signal of the crossing it is on
     assert not guard.stop(0.0, frame(rgb=(85, 244, 139)), pose, ahead)  # green
+    assert not guard.stop(0.0, frame(w=1), pose, ahead)  # 1 × 3 px: a head seen edge-on, facing the cross street
+    assert guard.stop(0.0, frame(w=2), pose, ahead)  # 2 × 3 px: seen ~60° off its axis, it faces this way
+    guard.reset()
     facing_east = Pose(0.0, 0.0, 0.0, math.pi / 2)  # the same lamp now lies east, far from the route
     assert not guard.stop(0.0, frame(), facing_east, ahead)
 

@@ -267,7 +267,7 @@ class DemoPlan:
 
 
 def preset(scale: str) -> DemoPlan:
-    """The plan of a named scale: tiny (CI, ≤ 3 min), small (default, ≤ 20 min on 2 CPU cores), medium, large (GPU)."""
+    """The plan of a named scale: tiny (CI, ≤ 3 min), small (default, ~25 min on 2 CPU cores), medium, large (GPU)."""
     if scale not in SCALES:
         raise ConfigError(f"unknown scale {scale!r}; choose from {', '.join(SCALES)}")
     if scale == "tiny":

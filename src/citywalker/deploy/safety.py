@@ -10,6 +10,9 @@ and, with the pose estimate, in the world. It counts when it is
   crossing the robot is already on (or a step from), where a stop would strand it on the road when the light
   turns while it crosses;
 - where signal heads are: `min_height_m`–`max_height_m` above the camera (cones, cars and shirts are lower);
+- facing the robot: its box at least `min_aspect` as wide as tall. A lamp face seen within ~60° of its axis is
+  about as wide as tall (the simulator's are 0.28 × 0.22 m); the heads of the cross street's crossing are seen
+  edge-on, one pixel wide, and show red while the robot's own light is green;
 - on the route ahead: within `route_corridor_m` of the route's polyline from the current leg on, so the light
   straight ahead at a corner where the route turns does not stop the robot, nor one beyond the goal.
 The robot stays stopped until no such lamp has been seen for `hold_s` seconds (a lamp a few pixels tall drops
@@ -46,6 +49,7 @@ class RedLightStopConfig:
         max_distance_m: lamps farther than this are ignored.
         min_height_m: a lamp lower than this above the camera (metres) is not a signal head.
         max_height_m: nor one higher than this.
+        min_aspect: a lamp whose box is narrower than this × its height faces elsewhere (seen edge-on).
         route_corridor_m: a lamp counts only this close (metres) to the route ahead.
         hold_s: the robot stays stopped this long after the last counted sighting.
     """
@@ -56,6 +60,7 @@ class RedLightStopConfig:
     max_distance_m: float = 16.0
     min_height_m: float = 1.2
     max_height_m: float = 5.0
+    min_aspect: float = 0.6
     route_corridor_m: float = 6.0
     hold_s: float = 1.0
 
@@ -64,6 +69,8 @@ class RedLightStopConfig:
             raise ConfigError("red-light stop: lamp_height_m, max_distance_m, route_corridor_m > 0; hold_s ≥ 0")
         if not 0 <= self.min_distance_m < self.max_distance_m:
             raise ConfigError("red-light stop: need 0 ≤ min_distance_m < max_distance_m")
+        if self.min_aspect < 0:
+            raise ConfigError("red-light stop: min_aspect must be ≥ 0")
         if not self.min_height_m < self.max_height_m:
             raise ConfigError("red-light stop: min_height_m must be below max_height_m")
 
@@ -90,6 +97,8 @@ class RedLightStop:
             if state not in STOP_STATES:
                 continue
             h = max(float(box[3] - box[1]), 1.0)
+            if float(box[2] - box[0]) < c.min_aspect * h:
+                continue
             z = k.fy * c.lamp_height_m / h
             u, v = (box[0] + box[2]) / 2, (box[1] + box[3]) / 2
             above = (k.cy - v) * c.lamp_height_m / h
