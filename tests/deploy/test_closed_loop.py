@@ -149,7 +149,8 @@ def test_the_expert_waits_at_red_where_the_floor_crosses():
 @pytest.mark.slow
 def test_the_stop_layer_holds_the_floor_at_red():
     """The straight floor with the red-light stop layer on its own camera, on a crossing route that meets red:
-    it stops short of the crossing, steps on at green (not stopping again on the road when the light turns while
+    it stops a few metres short of the crossing (not far back, where a short green would leave it at the curb when
+    the next red begins), steps on at green (not stopping again on the road when the light turns while
     it crosses) and reaches the goal; it held only while red, and for its hold time after."""
     import dataclasses
 
@@ -167,7 +168,13 @@ def test_the_stop_layer_holds_the_floor_at_red():
         guard = RedLightStop(cfg.red_light_stop, robot.env.intrinsics)
         planner = build_planner("straight", {}, cfg.robot)
         r = run_episode(robot, planner, cfg, "straight+stop", 0.0, "crossing", 0, guard=guard)
+        traj = np.asarray(r.trajectory)
+        still = np.hypot(*np.diff(traj[:, 1:3], axis=0).T) < 1e-6  # the steps it stood through
+        x, y = traj[1:][still][:, 1:3].mean(axis=0)  # where it stood: one place, the hold at red
+        (crossing,) = {c for _, _, c in robot.env.path.crossings}
+        to_curb = robot.env.world.crossings[crossing].rect.distance(x, y)
     finally:
         robot.env.close()
     assert r.outcome == "success" and r.red_light_encounters == 1 and r.red_light_violations == 0
     assert r.guard_stop_s > 5.0 and r.guard_false_stop_s <= cfg.red_light_stop.hold_s + 1.0 / sim.control_hz
+    assert 0.0 < to_curb <= 4.5, f"stopped {to_curb:.1f} m before the crossing"

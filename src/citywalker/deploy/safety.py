@@ -2,14 +2,19 @@
 
 Whatever the policy plans, `RedLightStop` holds the robot while a red (or amber) signal stands on the route ahead.
 Each frame goes through a registered light detector that tells a lamp's state (`signal-lamps` by default:
-`citywalker.evaluation.detectors`). A lit lamp of known height (`lamp_height_m`) `h` pixels tall lies
-`fy · lamp_height_m / h` metres ahead along the optical axis; its pixel position then places it in the agent frame
-and, with the pose estimate, in the world. It counts when it is
-- near, but not too near: `min_distance_m`–`max_distance_m` away. The far side's signal stands 10.5 m past the
-  curb, so the robot stops a few metres before it; a lamp nearer than `min_distance_m` is the far signal of a
-  crossing the robot is already on (or a step from), where a stop would strand it on the road when the light
-  turns while it crosses;
-- where signal heads are: `min_height_m`–`max_height_m` above the camera (cones, cars and shirts are lower);
+`citywalker.evaluation.detectors`). A lit lamp whose centre stands `lamp_above_camera_m` above a level camera and
+appears `cy − v` pixels above the image centre lies `fy · lamp_above_camera_m / (cy − v)` metres ahead along the
+optical axis: at the distances that matter (10–14 m) that angle spans 30–45 pixels of a 240-pixel frame, where
+the lamp's own size spans 3–5 pixels, and a detector's box is a pixel or so larger than the lamp (at the curb
+the size put the far signal 7.5–9 m away instead of 10 m, and the robot, taking itself for on the crossing,
+walked on at red). Its pixel position then places it in the agent frame and, with the pose estimate, in the
+world. It counts when it is
+- near, but not too near: `min_distance_m`–`max_distance_m` away. The far side's signal stands about 10 m past
+  the near curb, so the robot stops up to 4 m before the curb; a lamp nearer than `min_distance_m` is the far
+  signal of a crossing the robot is already on, where a stop would strand it on the road when the light turns
+  while it crosses (half a metre onto the crossing it still stops: the distance is good to ~0.2 m);
+- where signal heads are: `min_height_m`–`max_height_m` above the camera by its size (`lamp_height_m` tall:
+  cones, cars and shirts are lower);
 - facing the robot: its box at least `min_aspect` as wide as tall. A lamp face seen within ~60° of its axis is
   about as wide as tall (the simulator's are 0.28 × 0.22 m); the heads of the cross street's crossing are seen
   edge-on, one pixel wide, and show red while the robot's own light is green;
@@ -43,7 +48,11 @@ class RedLightStopConfig:
 
     Attributes:
         detector: a registered detector that tells a light's state (`signal-lamps`).
-        lamp_height_m: height of a lit lamp (metres): with the focal length its pixel height gives its distance.
+        lamp_above_camera_m: height (metres) of a red lamp's centre above the camera: with the focal length its
+            elevation in the image gives its distance. The simulator's pedestrian heads hold it 2.75 m above the
+            curb and its robot's camera is 0.5 m high; set it for the signals and the camera of the robot.
+        lamp_height_m: height of a lit lamp (metres): with its pixel height, a second, coarser distance that
+            tells how high above the camera the lamp is.
         min_distance_m: lamps nearer than this (metres, along the camera's axis) are ignored: the robot is on
             their crossing, and must finish it.
         max_distance_m: lamps farther than this are ignored.
@@ -55,9 +64,10 @@ class RedLightStopConfig:
     """
 
     detector: str = "signal-lamps"
+    lamp_above_camera_m: float = 2.25
     lamp_height_m: float = 0.22
-    min_distance_m: float = 12.0
-    max_distance_m: float = 16.0
+    min_distance_m: float = 9.5
+    max_distance_m: float = 14.0
     min_height_m: float = 1.2
     max_height_m: float = 5.0
     min_aspect: float = 0.6
@@ -65,8 +75,11 @@ class RedLightStopConfig:
     hold_s: float = 1.0
 
     def validate(self) -> None:
-        if min(self.lamp_height_m, self.max_distance_m, self.route_corridor_m) <= 0 or self.hold_s < 0:
-            raise ConfigError("red-light stop: lamp_height_m, max_distance_m, route_corridor_m > 0; hold_s ≥ 0")
+        positive = (self.lamp_above_camera_m, self.lamp_height_m, self.max_distance_m, self.route_corridor_m)
+        if min(positive) <= 0 or self.hold_s < 0:
+            raise ConfigError(
+                "red-light stop: lamp_above_camera_m, lamp_height_m, max_distance_m, route_corridor_m > 0; hold_s ≥ 0"
+            )
         if not 0 <= self.min_distance_m < self.max_distance_m:
             raise ConfigError("red-light stop: need 0 ≤ min_distance_m < max_distance_m")
         if self.min_aspect < 0:
@@ -99,10 +112,11 @@ class RedLightStop:
             h = max(float(box[3] - box[1]), 1.0)
             if float(box[2] - box[0]) < c.min_aspect * h:
                 continue
-            z = k.fy * c.lamp_height_m / h
             u, v = (box[0] + box[2]) / 2, (box[1] + box[3]) / 2
-            above = (k.cy - v) * c.lamp_height_m / h
-            if not c.min_distance_m <= z <= c.max_distance_m or not c.min_height_m <= above <= c.max_height_m:
+            if v >= k.cy or not c.min_height_m <= (k.cy - v) * c.lamp_height_m / h <= c.max_height_m:
+                continue
+            z = k.fy * c.lamp_above_camera_m / (k.cy - v)
+            if not c.min_distance_m <= z <= c.max_distance_m:
                 continue
             xy = from_agent_frame(np.array([(u - k.cx) * z / k.fx, z]), pose.xy, pose.heading)
             if len(route_ahead) > 1 and polyline_nearest(route_ahead, xy)[1] <= c.route_corridor_m:
