@@ -13,7 +13,7 @@ K = Intrinsics(205.0, 205.0, 160.0, 120.0)
 RED = (251, 43, 27)
 
 
-def frame(u0=170, v0=78, h=3, rgb=RED, w=3):
+def frame(u0=170, v0=78, h=4, rgb=RED, w=4):
     """A 320 × 240 frame with one lit lamp `w` px wide and `h` px tall whose top-left pixel is (u0, v0)."""
     f = np.full((240, 320, 3), 40, np.uint8)
     if h:
@@ -22,27 +22,28 @@ def frame(u0=170, v0=78, h=3, rgb=RED, w=3):
 
 
 def test_a_red_lamp_on_the_route_ahead_stops_the_robot_and_nothing_else_does():
-    """A lamp 2.25 m above the camera whose centre is 40.5 px above the image centre is 205 · 2.25 / 40.5 = 11.39 m
-    ahead, 11.5 px right of the centre 0.64 m to the right; 3 px tall, its size says 40.5 · 0.22 / 3 = 2.97 m above
-    the camera (a signal head's height): on a route straight ahead (north) it counts."""
+    """A lamp 2.25 m above the camera whose centre is 40 px above the image centre is 205 · 2.25 / 40 = 11.53 m
+    ahead, 12 px right of the centre 0.68 m to the right; 4 px tall, its size says 40 · 0.22 / 4 = 2.2 m above
+    the camera (a pedestrian head's height): on a route straight ahead (north) it counts."""
     guard = RedLightStop(RedLightStopConfig(), K)
     pose = Pose(0.0, 0.0, 0.0, 0.0)  # at the origin facing north
     ahead = np.array([[0.0, -5.0], [0.0, 40.0]])
-    z = 205.0 * 2.25 / 40.5
+    z = 205.0 * 2.25 / 40
     lamps = guard.lamps_ahead(frame(), pose, ahead)
-    assert lamps == pytest.approx(np.array([[11.5 * z / 205.0, z]]), abs=1e-6)
+    assert lamps == pytest.approx(np.array([[12 * z / 205.0, z]]), abs=1e-6)
     assert guard.stop(0.0, frame(), pose, ahead)
     guard.reset()
     turning = np.array([[0.0, -5.0], [0.0, 3.0], [-40.0, 3.0]])  # the route turns left before the light
     assert not guard.stop(0.0, frame(), pose, turning)
-    assert not guard.stop(0.0, frame(v0=116), pose, ahead)  # 0.18 m above the camera: not a signal head
+    assert not guard.stop(0.0, frame(v0=116), pose, ahead)  # 0.11 m above the camera: not a signal head
+    assert not guard.stop(0.0, frame(h=2, v0=79), pose, ahead)  # as high in the image, 2 px: 4.4 m up, a vehicle head
     assert not guard.stop(0.0, frame(h=2, v0=99), pose, ahead)  # 20 px above the centre: 23.1 m away, too far
+    assert not guard.stop(0.0, frame(h=5, v0=60), pose, ahead)  # 57.5 px up, 8.02 m: the crossing it is on
     assert guard.stop(0.0, frame(h=5), pose, ahead)  # a larger box at the same elevation: as far, it counts
     guard.reset()
-    assert not guard.stop(0.0, frame(h=4, v0=60), pose, ahead)  # 58 px up, 7.95 m: the crossing it is on
     assert not guard.stop(0.0, frame(rgb=(85, 244, 139)), pose, ahead)  # green
-    assert not guard.stop(0.0, frame(w=1), pose, ahead)  # 1 × 3 px: a head seen edge-on, facing the cross street
-    assert guard.stop(0.0, frame(w=2), pose, ahead)  # 2 × 3 px: seen ~60° off its axis, it faces this way
+    assert not guard.stop(0.0, frame(w=1), pose, ahead)  # 1 × 4 px: a head seen edge-on, facing the cross street
+    assert guard.stop(0.0, frame(w=3), pose, ahead)  # 3 × 4 px: seen ~50° off its axis, it faces this way
     guard.reset()
     facing_east = Pose(0.0, 0.0, 0.0, math.pi / 2)  # the same lamp now lies east, far from the route
     assert not guard.stop(0.0, frame(), facing_east, ahead)

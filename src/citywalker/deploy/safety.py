@@ -13,8 +13,9 @@ world. It counts when it is
   the near curb, so the robot stops up to 4 m before the curb; a lamp nearer than `min_distance_m` is the far
   signal of a crossing the robot is already on, where a stop would strand it on the road when the light turns
   while it crosses (half a metre onto the crossing it still stops: the distance is good to ~0.2 m);
-- where signal heads are: `min_height_m`–`max_height_m` above the camera by its size (`lamp_height_m` tall:
-  cones, cars and shirts are lower);
+- where pedestrian heads are: `min_height_m`–`max_height_m` above the camera by its size (`lamp_height_m`
+  tall): cones, cars and shirts are lower, and vehicle heads higher (the simulator's hold their red lamp 3.95 m
+  above the camera), whose elevation would put them at half their distance;
 - facing the robot: its box at least `min_aspect` as wide as tall. A lamp face seen within ~60° of its axis is
   about as wide as tall (the simulator's are 0.28 × 0.22 m); the heads of the cross street's crossing are seen
   edge-on, one pixel wide, and show red while the robot's own light is green;
@@ -56,8 +57,8 @@ class RedLightStopConfig:
         min_distance_m: lamps nearer than this (metres, along the camera's axis) are ignored: the robot is on
             their crossing, and must finish it.
         max_distance_m: lamps farther than this are ignored.
-        min_height_m: a lamp lower than this above the camera (metres) is not a signal head.
-        max_height_m: nor one higher than this.
+        min_height_m: a lamp lower than this above the camera (metres, by its size) is not a pedestrian head.
+        max_height_m: nor one higher than this (a vehicle head).
         min_aspect: a lamp whose box is narrower than this × its height faces elsewhere (seen edge-on).
         route_corridor_m: a lamp counts only this close (metres) to the route ahead.
         hold_s: the robot stays stopped this long after the last counted sighting.
@@ -69,7 +70,7 @@ class RedLightStopConfig:
     min_distance_m: float = 9.5
     max_distance_m: float = 14.0
     min_height_m: float = 1.2
-    max_height_m: float = 5.0
+    max_height_m: float = 3.0
     min_aspect: float = 0.6
     route_corridor_m: float = 6.0
     hold_s: float = 1.0
