@@ -45,6 +45,13 @@ def test_a_red_lamp_on_the_route_ahead_stops_the_robot_and_nothing_else_does():
     assert not guard.stop(0.0, frame(w=1), pose, ahead)  # 1 × 4 px: a head seen edge-on, facing the cross street
     assert guard.stop(0.0, frame(w=3), pose, ahead)  # 3 × 4 px: seen ~50° off its axis, it faces this way
     guard.reset()
+    beside = frame()
+    for du in (8, 16):  # two more lamps 8 and 16 px away (within 6 lamp heights): heads side by side, it counts
+        beside[78:82, 170 + du : 174 + du] = RED
+    assert guard.stop(0.0, beside, pose, ahead)
+    guard.reset()
+    beside[78:82, 194:198] = RED  # a third, 24 px away: a row of red blobs is a striped surface, not a lamp
+    assert not guard.stop(0.0, beside, pose, ahead)
     facing_east = Pose(0.0, 0.0, 0.0, math.pi / 2)  # the same lamp now lies east, far from the route
     assert not guard.stop(0.0, frame(), facing_east, ahead)
 

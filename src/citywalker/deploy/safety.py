@@ -19,6 +19,10 @@ world. It counts when it is
 - facing the robot: its box at least `min_aspect` as wide as tall. A lamp face seen within ~60° of its axis is
   about as wide as tall (the simulator's are 0.28 × 0.22 m); the heads of the cross street's crossing are seen
   edge-on, one pixel wide, and show red while the robot's own light is green;
+- alone: at most `pattern_max_blobs` other red or amber blobs within `pattern_radius` × its pixel height. Near
+  a striped barrier board its red stripes break into dozens of small blobs, some where a distant lamp would be
+  (by elevation and by size alike), which held robots at construction zones; a lit lamp in its housing has at
+  most a neighbouring head's lamp near it;
 - on the route ahead: within `route_corridor_m` of the route's polyline from the current leg on, so the light
   straight ahead at a corner where the route turns does not stop the robot, nor one beyond the goal.
 The robot stays stopped until no such lamp has been seen for `hold_s` seconds (a lamp a few pixels tall drops
@@ -60,6 +64,8 @@ class RedLightStopConfig:
         min_height_m: a lamp lower than this above the camera (metres, by its size) is not a pedestrian head.
         max_height_m: nor one higher than this (a vehicle head).
         min_aspect: a lamp whose box is narrower than this × its height faces elsewhere (seen edge-on).
+        pattern_radius: in lamp heights (pixels): how near other blobs must be to make a lamp part of a pattern.
+        pattern_max_blobs: a lamp with more red or amber blobs than this that near is part of a patterned surface.
         route_corridor_m: a lamp counts only this close (metres) to the route ahead.
         hold_s: the robot stays stopped this long after the last counted sighting.
     """
@@ -72,6 +78,8 @@ class RedLightStopConfig:
     min_height_m: float = 1.2
     max_height_m: float = 3.0
     min_aspect: float = 0.6
+    pattern_radius: float = 6.0
+    pattern_max_blobs: int = 2
     route_corridor_m: float = 6.0
     hold_s: float = 1.0
 
@@ -83,6 +91,8 @@ class RedLightStopConfig:
             )
         if not 0 <= self.min_distance_m < self.max_distance_m:
             raise ConfigError("red-light stop: need 0 ≤ min_distance_m < max_distance_m")
+        if self.pattern_radius < 0 or self.pattern_max_blobs < 0:
+            raise ConfigError("red-light stop: pattern_radius and pattern_max_blobs must be ≥ 0")
         if self.min_aspect < 0:
             raise ConfigError("red-light stop: min_aspect must be ≥ 0")
         if not self.min_height_m < self.max_height_m:
@@ -106,14 +116,16 @@ class RedLightStop:
         at a signal's height, within the corridor of `route_ahead` (R, 2))."""
         c, k = self.config, self.k
         d = self.detector.detect(frame)
+        stops = d.light_boxes[np.isin(d.light_states, STOP_STATES)]
+        centres = (stops[:, :2] + stops[:, 2:]) / 2
         out = []
-        for box, state in zip(d.light_boxes, d.light_states, strict=True):
-            if state not in STOP_STATES:
-                continue
+        for box, (u, v) in zip(stops, centres, strict=True):
             h = max(float(box[3] - box[1]), 1.0)
             if float(box[2] - box[0]) < c.min_aspect * h:
                 continue
-            u, v = (box[0] + box[2]) / 2, (box[1] + box[3]) / 2
+            near = np.hypot(centres[:, 0] - u, centres[:, 1] - v) <= c.pattern_radius * h
+            if int(near.sum()) - 1 > c.pattern_max_blobs:
+                continue
             if v >= k.cy or not c.min_height_m <= (k.cy - v) * c.lamp_height_m / h <= c.max_height_m:
                 continue
             z = k.fy * c.lamp_above_camera_m / (k.cy - v)
