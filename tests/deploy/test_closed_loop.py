@@ -165,7 +165,7 @@ def test_the_stop_layer_holds_the_floor_at_red():
     sim = dataclasses.replace(sim, gps=cfg.robot_at(0.0, 5).sim.gps)  # a perfect GPS: the layer is on trial
     robot = SimRobot(Env(sim), cfg.robot_at(0.0, 5))
     try:
-        guard = RedLightStop(cfg.red_light_stop, robot.env.intrinsics)
+        guard = RedLightStop(cfg.red_light_stop, robot.env.intrinsics, robot.env.cfg.camera.height_m)
         planner = build_planner("straight", {}, cfg.robot)
         r = run_episode(robot, planner, cfg, "straight+stop", 0.0, "crossing", 0, guard=guard)
         traj = np.asarray(r.trajectory)

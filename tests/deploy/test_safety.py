@@ -10,6 +10,7 @@ from citywalker.deploy.fusion import Pose
 from citywalker.deploy.safety import RedLightStop, RedLightStopConfig
 
 K = Intrinsics(205.0, 205.0, 160.0, 120.0)
+CAMERA_M = 0.5  # the camera's height: the default lamps (2.75 m above the ground) stand 2.25 m above it
 RED = (251, 43, 27)
 
 
@@ -25,7 +26,7 @@ def test_a_red_lamp_on_the_route_ahead_stops_the_robot_and_nothing_else_does():
     """A lamp 2.25 m above the camera whose centre is 40 px above the image centre is 205 · 2.25 / 40 = 11.53 m
     ahead, 12 px right of the centre 0.68 m to the right; 4 px tall, its size says 40 · 0.22 / 4 = 2.2 m above
     the camera (a pedestrian head's height): on a route straight ahead (north) it counts."""
-    guard = RedLightStop(RedLightStopConfig(), K)
+    guard = RedLightStop(RedLightStopConfig(), K, CAMERA_M)
     pose = Pose(0.0, 0.0, 0.0, 0.0)  # at the origin facing north
     ahead = np.array([[0.0, -5.0], [0.0, 40.0]])
     z = 205.0 * 2.25 / 40
@@ -54,13 +55,17 @@ def test_a_red_lamp_on_the_route_ahead_stops_the_robot_and_nothing_else_does():
     assert not guard.stop(0.0, beside, pose, ahead)
     facing_east = Pose(0.0, 0.0, 0.0, math.pi / 2)  # the same lamp now lies east, far from the route
     assert not guard.stop(0.0, frame(), facing_east, ahead)
+    low = RedLightStop(RedLightStopConfig(), K, 0.25)  # a camera 0.25 m high: the lamp 2.5 m above it, 12.81 m away
+    assert low.lamps_ahead(frame(), pose, ahead)[0, 1] == pytest.approx(205.0 * 2.5 / 40)
 
 
 def test_the_stop_holds_a_second_after_the_last_sighting():
-    guard = RedLightStop(RedLightStopConfig(hold_s=1.0), K)
+    guard = RedLightStop(RedLightStopConfig(hold_s=1.0), K, CAMERA_M)
     pose, ahead = Pose(0.0, 0.0, 0.0, 0.0), np.array([[0.0, 0.0], [0.0, 40.0]])
     assert guard.stop(0.0, frame(), pose, ahead)
     assert guard.stop(0.6, frame(h=0), pose, ahead)  # the lamp dropped out of one frame: still stopped
     assert not guard.stop(1.2, frame(h=0), pose, ahead)
     with pytest.raises(Exception, match="min_height_m"):
-        RedLightStop(RedLightStopConfig(min_height_m=6.0), K)
+        RedLightStop(RedLightStopConfig(min_height_m=6.0), K, CAMERA_M)
+    with pytest.raises(Exception, match="camera"):
+        RedLightStop(RedLightStopConfig(), K, 3.0)  # above the lamps

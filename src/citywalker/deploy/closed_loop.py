@@ -338,7 +338,8 @@ def run_closed_loop(
                 if city == cfg.city_seeds[0]:
                     world = robot.env.world
                 stops = any(n.endswith(STOP_SUFFIX) for n in cfg.planners)
-                guard = RedLightStop(cfg.red_light_stop, robot.env.intrinsics) if stops else None
+                camera = robot.env.cfg.camera
+                guard = RedLightStop(cfg.red_light_stop, robot.env.intrinsics, camera.height_m) if stops else None
                 try:
                     for _, _, name, scenario, seed in mine:
                         g = guard if name.endswith(STOP_SUFFIX) else None

@@ -2,20 +2,20 @@
 
 Whatever the policy plans, `RedLightStop` holds the robot while a red (or amber) signal stands on the route ahead.
 Each frame goes through a registered light detector that tells a lamp's state (`signal-lamps` by default:
-`citywalker.evaluation.detectors`). A lit lamp whose centre stands `lamp_above_camera_m` above a level camera and
-appears `cy − v` pixels above the image centre lies `fy · lamp_above_camera_m / (cy − v)` metres ahead along the
-optical axis: at the distances that matter (10–14 m) that angle spans 30–45 pixels of a 240-pixel frame, where
-the lamp's own size spans 3–5 pixels, and a detector's box is a pixel or so larger than the lamp (at the curb
-the size put the far signal 7.5–9 m away instead of 10 m, and the robot, taking itself for on the crossing,
-walked on at red). Its pixel position then places it in the agent frame and, with the pose estimate, in the
-world. It counts when it is
+`citywalker.evaluation.detectors`). A lit lamp whose centre stands `H` above a level camera (`lamp_above_ground_m`
+less the camera's height) and appears `cy − v` pixels above the image centre lies `fy · H / (cy − v)` metres
+ahead along the optical axis: at the distances that matter (10–14 m) that angle spans 30–45 pixels of a
+240-pixel frame, where the lamp's own size spans 3–5 pixels, and a detector's box is a pixel or so larger than
+the lamp (at the curb the size put the far signal 7.5–9 m away instead of 10 m, and the robot, taking itself for
+on the crossing, walked on at red). Its pixel position then places it in the agent frame and, with the pose
+estimate, in the world. It counts when it is
 - near, but not too near: `min_distance_m`–`max_distance_m` away. The far side's signal stands about 10 m past
   the near curb, so the robot stops up to 4 m before the curb; a lamp nearer than `min_distance_m` is the far
   signal of a crossing the robot is already on, where a stop would strand it on the road when the light turns
   while it crosses (half a metre onto the crossing it still stops: the distance is good to ~0.2 m);
 - where pedestrian heads are: `min_height_m`–`max_height_m` above the camera by its size (`lamp_height_m`
-  tall): cones, cars and shirts are lower, and vehicle heads higher (the simulator's hold their red lamp 3.95 m
-  above the camera), whose elevation would put them at half their distance;
+  tall): cones, cars and shirts are lower, and vehicle heads higher (the simulator's hold their red lamp 4.45 m
+  above the ground), whose elevation would put them at half their distance;
 - facing the robot: its box at least `min_aspect` as wide as tall. A lamp face seen within ~60° of its axis is
   about as wide as tall (the simulator's are 0.28 × 0.22 m); the heads of the cross street's crossing are seen
   edge-on, one pixel wide, and show red while the robot's own light is green;
@@ -53,9 +53,9 @@ class RedLightStopConfig:
 
     Attributes:
         detector: a registered detector that tells a light's state (`signal-lamps`).
-        lamp_above_camera_m: height (metres) of a red lamp's centre above the camera: with the focal length its
-            elevation in the image gives its distance. The simulator's pedestrian heads hold it 2.75 m above the
-            curb and its robot's camera is 0.5 m high; set it for the signals and the camera of the robot.
+        lamp_above_ground_m: height (metres) of a pedestrian head's red lamp centre above the ground the robot
+            stands on: less the camera's height, with the focal length, its elevation in the image gives its
+            distance. The simulator's heads hold it 2.75 m above the curb; set it for the signals of your city.
         lamp_height_m: height of a lit lamp (metres): with its pixel height, a second, coarser distance that
             tells how high above the camera the lamp is.
         min_distance_m: lamps nearer than this (metres, along the camera's axis) are ignored: the robot is on
@@ -71,7 +71,7 @@ class RedLightStopConfig:
     """
 
     detector: str = "signal-lamps"
-    lamp_above_camera_m: float = 2.25
+    lamp_above_ground_m: float = 2.75
     lamp_height_m: float = 0.22
     min_distance_m: float = 9.5
     max_distance_m: float = 14.0
@@ -84,10 +84,10 @@ class RedLightStopConfig:
     hold_s: float = 1.0
 
     def validate(self) -> None:
-        positive = (self.lamp_above_camera_m, self.lamp_height_m, self.max_distance_m, self.route_corridor_m)
+        positive = (self.lamp_above_ground_m, self.lamp_height_m, self.max_distance_m, self.route_corridor_m)
         if min(positive) <= 0 or self.hold_s < 0:
             raise ConfigError(
-                "red-light stop: lamp_above_camera_m, lamp_height_m, max_distance_m, route_corridor_m > 0; hold_s ≥ 0"
+                "red-light stop: lamp_above_ground_m, lamp_height_m, max_distance_m, route_corridor_m > 0; hold_s ≥ 0"
             )
         if not 0 <= self.min_distance_m < self.max_distance_m:
             raise ConfigError("red-light stop: need 0 ≤ min_distance_m < max_distance_m")
@@ -100,11 +100,18 @@ class RedLightStopConfig:
 
 
 class RedLightStop:
-    """Holds the robot while a red signal stands on the route ahead (see the module docstring)."""
+    """Holds the robot while a red signal stands on the route ahead (see the module docstring); `camera_height_m`
+    is the robot camera's height above the ground it stands on."""
 
-    def __init__(self, config: RedLightStopConfig, intrinsics: Intrinsics):
+    def __init__(self, config: RedLightStopConfig, intrinsics: Intrinsics, camera_height_m: float):
         config.validate()
+        if not 0 < camera_height_m < config.lamp_above_ground_m:
+            raise ConfigError(
+                f"red-light stop: the camera ({camera_height_m} m) must stand above the ground and below the lamps "
+                f"({config.lamp_above_ground_m} m)"
+            )
         self.config, self.k = config, intrinsics
+        self.lamp_above_camera_m = config.lamp_above_ground_m - camera_height_m
         self.detector = build_detector(config.detector)
         self.reset()
 
@@ -126,9 +133,10 @@ class RedLightStop:
             near = np.hypot(centres[:, 0] - u, centres[:, 1] - v) <= c.pattern_radius * h
             if int(near.sum()) - 1 > c.pattern_max_blobs:
                 continue
-            if v >= k.cy or not c.min_height_m <= (k.cy - v) * c.lamp_height_m / h <= c.max_height_m:
+            up = k.cy - v  # pixels above the image centre
+            if up <= 0 or not c.min_height_m <= up * c.lamp_height_m / h <= c.max_height_m:
                 continue
-            z = k.fy * c.lamp_above_camera_m / (k.cy - v)
+            z = k.fy * self.lamp_above_camera_m / up
             if not c.min_distance_m <= z <= c.max_distance_m:
                 continue
             xy = from_agent_frame(np.array([(u - k.cx) * z / k.fx, z]), pose.xy, pose.heading)
