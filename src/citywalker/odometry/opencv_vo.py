@@ -13,7 +13,10 @@ reprojection and ray-angle checks), new corners are detected in empty image area
 keyframes are bundle-adjusted with every map point they see at least twice (whether or not its track is still
 alive); the window's oldest two keyframes stay fixed, so the scale passes from window to window through shared
 points rather than through PnP alone. Every pose row hangs from the keyframe before it and follows its adjustment.
-Frames seen before initialisation are located by PnP once the map exists. Tracking loss (few inliers, a cut, a
+Frames seen before initialisation are located by PnP once the map exists; so are the frames of earlier attempts
+that gave up (the reference view faded, or no parallax came in time), tracked backwards from the first keyframe
+while they still see its points, so that a walker who stood still or was passed close by at the start of a
+segment is not left out. Tracking loss (few inliers, a cut, a
 black frame, no parallax for too long) ends the segment with that reason, and the next frame starts a new one.
 
 Self-calibration: geometry runs on pixels undistorted with the camera's radial terms (OpenCV's model, normalised
@@ -31,6 +34,7 @@ camera moved beyond its uncertainty while they were tracked. The estimate carrie
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Iterable
 from dataclasses import dataclass, replace
 from typing import Any
@@ -79,6 +83,8 @@ class OpenCVVOConfig:
         black_level: frames whose mean luma is below this are black.
         flat_std: frames whose luma standard deviation (of a 64×36 thumbnail) is below this are blank.
         max_init_frames: frames to wait for parallax before restarting initialisation.
+        backfill_frames: frames of a segment's earlier, abandoned initialisation attempts kept (the latest ones)
+            to be located backwards from the first keyframe once initialisation succeeds (0: none).
         min_segment_poses: segments shorter than this are dropped (too short to be a trajectory).
         pure_rotation_deg: a frame turning more than this with almost no parallax counts as pure rotation.
         refine_to_keyframe: re-track each point from the last keyframe's image (less drift than chaining).
@@ -137,6 +143,7 @@ class OpenCVVOConfig:
     black_level: float = 12.0
     flat_std: float = 3.0
     max_init_frames: int = 30
+    backfill_frames: int = 75
     min_segment_poses: int = 3
     pure_rotation_deg: float = 0.5
     refine_to_keyframe: bool = True
@@ -211,6 +218,9 @@ class _Tracker:
         self.inlier_ratio: list[float] = []
         self.reasons: dict[str, int] = {}
         self.replay: _Replay | None = None  # the current segment's first frames, while they may be tracked again
+        # (t, image) of the segment's abandoned initialisation attempts, oldest first; outlives `_reset` (a replay
+        # starts at the last attempt and locates them again), let go when the segment ends
+        self.abandoned: list[tuple[float, np.ndarray]] = []
         self.replaying = False
         self._reset()
 
@@ -243,7 +253,7 @@ class _Tracker:
         self.map_xyz = np.zeros((0, 3))
         self.seg_t: list[float] = []
         self.seg_poses: list[np.ndarray] = []  # world-to-camera 3×4
-        self.buffer: list[tuple[float, np.ndarray, np.ndarray]] = []  # frames before initialisation
+        self.buffer: list[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = []  # (t, ids, pixels, image) to init
         self.rvec = np.zeros(3)
         self.tvec = np.zeros(3)
 
@@ -260,7 +270,7 @@ class _Tracker:
             if self.replay is not None:
                 self._replay_if_moved()
         if self.state == "init":
-            self.n_unposed += len(self.buffer)
+            self.n_unposed += len(self.buffer) + len(self.abandoned)
         elif self.state == "track":
             if len(self.seg_t) >= self.cfg.min_segment_poses:
                 wc = np.array([_inv34(p) for p in self._final_poses()])
@@ -269,6 +279,7 @@ class _Tracker:
             else:
                 self.n_dropped_segments += 1
                 self.n_unposed += len(self.seg_t)
+        self.abandoned = []
         self._reset()
 
     def stats(self) -> dict[str, Any]:
@@ -336,7 +347,8 @@ class _Tracker:
     def _counters(self) -> dict[str, Any]:
         names = ("n_frames", "n_black", "n_unposed", "n_dropped_segments", "n_keyframes", "n_pure_rotation")
         out: dict[str, Any] = {k: getattr(self, k) for k in (*names, "n_init_restarts")}
-        return out | {"tracked": list(self.tracked), "inlier_ratio": list(self.inlier_ratio)}
+        lists = {"tracked": list(self.tracked), "inlier_ratio": list(self.inlier_ratio)}
+        return out | lists | {"abandoned": list(self.abandoned)}
 
     def _replay_if_moved(self) -> None:
         """The segment's first frames are let go (the buffer is full, or the segment ends). Before that, while
@@ -356,9 +368,15 @@ class _Tracker:
 
     def _replay(self, rp: _Replay, keep: bool) -> None:
         """Track `rp`'s frames again from the segment's start with the camera in use (the statistics as before
-        them); with `keep` the frames stay for one more replay, once the camera is better known."""
+        them); with `keep` the frames stay for one more replay, once the camera is better known. When the replay
+        poses fewer of them than the first tracking did (a start that needed a lucky pair, a walker who then stood
+        and turned: initialising again may not come until the walk goes on), the first tracking is kept, with the
+        camera it led to."""
+        posed, frames = self._posed(), {id(img): img for _, img in rp.frames}
+        skip = ("replay", "abandoned")  # shared with the replay; the frames' images are shared, not copied
+        first = copy.deepcopy({k: v for k, v in vars(self).items() if k not in skip}, frames)
         for k, v in rp.counters.items():
-            setattr(self, k, v)
+            setattr(self, k, list(v) if isinstance(v, list) else v)  # a copy: the lists grow in place
         self.replay = None
         self.replaying = True
         self.thumb = None
@@ -366,10 +384,16 @@ class _Tracker:
         for t, img in rp.frames:
             self.step(t, img)
         self.replaying = False
+        if self._posed() < posed:
+            vars(self).update(first)
         rp.now, rp.camera, rp.replays = False, self.cam, rp.replays + 1
         self.replay = rp if keep else None
         n = len(self.kfs)
         self.calib.resume(None if keep else n, self._view_span(max(0, n - self.cfg.calib_window)))
+
+    def _posed(self) -> int:
+        """Rows posed so far in the clip (finished segments and the current one)."""
+        return sum(len(s.t) for s in self.segments) + len(self.seg_t)
 
     def _start(self, t: float, img: np.ndarray) -> None:
         self._reset()
@@ -380,7 +404,7 @@ class _Tracker:
         self.kfs = [np.hstack([np.eye(3), np.zeros((3, 1))])]
         self._detect(img, kf_index=0)
         self.state = "init"
-        self.buffer = [(t, self.tid.copy(), self.pts.copy())]
+        self.buffer = [(t, self.tid.copy(), self.pts.copy(), img)]
 
     def _detect(self, img: np.ndarray, kf_index: int) -> None:
         self.kf_imgs = {kf_index: img}
@@ -448,43 +472,59 @@ class _Tracker:
 
     # ------------------------------------------------------------------ initialisation
     def _try_init(self, t: float, img: np.ndarray) -> None:
+        """Initialise from the first frame of the attempt and this one when they allow it; else start a new
+        attempt here when too few tracks are left, the wait is too long, or the reference view is fading (a
+        fading view that still gives a good pair is used first: walking at 5 Hz, the near half of the tracks
+        can leave the view within one frame of plenty of parallax)."""
         cfg = self.cfg
-        self.buffer.append((t, self.tid.copy(), self.pts.copy()))
+        self.buffer.append((t, self.tid.copy(), self.pts.copy(), img))
+        if len(self.pts) >= 2 * cfg.min_inliers and self._initialise():
+            return
         lost = len(self.pts) < 0.6 * len(self.buffer[0][1])  # the reference view is fading: start again here
         if len(self.pts) < 2 * cfg.min_inliers or len(self.buffer) > cfg.max_init_frames or lost:
-            self.n_unposed += len(self.buffer) - 1
+            self.abandoned += [(tb, ib) for tb, _, _, ib in self.buffer[:-1]]
+            drop = max(0, len(self.abandoned) - cfg.backfill_frames)
+            self.n_unposed += drop
+            self.abandoned = self.abandoned[drop:]
             self.n_init_restarts += 1
             self._start(t, img)
-            return
+
+    def _initialise(self) -> bool:
+        """The two-view start: an essential matrix between the attempt's first frame and the latest, the map
+        triangulated from it, and the frames between (and abandoned before) located against it."""
+        cfg, img = self.cfg, self.buffer[-1][3]
         if np.median(np.linalg.norm(self.pts - self.kf_pts, axis=1)) < cfg.init_parallax_px * self.px:
-            return
+            return False
         xa, xb = self._u(self.kf_pts), self._u(self.pts)
         e, mask = cv2.findEssentialMat(xa, xb, self.k, cv2.RANSAC, 0.999, cfg.ransac_px)
         if e is None or e.shape[0] < 3:
-            return
+            return False
         e = e[:3]  # several solutions come stacked; the first is the best supported
         n, r, tv, mask = cv2.recoverPose(e, xa, xb, self.k, mask=mask)
         if n < cfg.min_inliers or self._parallax(r, xa, xb) < cfg.init_parallax_px * self.px:
-            return  # mostly rotation so far: wait for more baseline
+            return False  # mostly rotation so far: wait for more baseline
         p1 = np.hstack([r, tv.reshape(3, 1)])
         inl = mask.ravel() > 0
         xyz, good, _, ang = self._triangulate(self.kfs[0], p1, xa, xb)
         good &= inl
         if good.sum() < 2 * cfg.min_inliers:
-            return  # mostly rotation so far: wait for more baseline
+            return False  # mostly rotation so far: wait for more baseline
         self.kf_obs = [(self.tid[inl].copy(), self.kf_pts[inl].copy())]
-        self.kf_row = [0]
         self._keep(inl)
         self.xyz[good[inl]] = xyz[good][:, :]
         self.ray_deg[good[inl]] = ang[good]
         self.kfs.append(p1)
         self.n_keyframes += 2
-        # locate the frames seen while waiting, by PnP against the new map
         has = ~np.isnan(self.xyz[:, 0])
+        earlier = self._backfill(self.xyz[has], self.kf_pts[has])
+        for tb, pose in earlier:
+            self._add_pose(tb, pose)
+        self.kf_row = [len(earlier)]
+        # locate the frames seen while waiting, by PnP against the new map
         pos = {int(i): k for k, i in enumerate(self.tid[has])}
         pts3 = self.xyz[has]
         last = len(self.buffer) - 1
-        for j, (tb, ids, pb) in enumerate(self.buffer):
+        for j, (tb, ids, pb, _) in enumerate(self.buffer):
             if j == 0:
                 self._add_pose(tb, self.kfs[0])
             elif j == last:
@@ -504,6 +544,36 @@ class _Tracker:
         self._detect(img, kf_index=1)
         self.kf_obs.append((self.tid.copy(), self.pts.copy()))
         self.kf_row.append(len(self.seg_t) - 1)
+        return True
+
+    def _backfill(self, xyz: np.ndarray, px: np.ndarray) -> list[tuple[float, np.ndarray]]:
+        """Locate the abandoned attempts' frames, newest first, by tracking the first keyframe's mapped points
+        (`xyz`, seen at pixels `px` there) backwards frame by frame, with a forward–backward check, and PnP. Only
+        frames that saw the first keyframe's points with less than `init_parallax_px` of motion that their
+        rotation does not explain are taken (a walker standing or turning on the spot): the two-view map is
+        built for the frames after that keyframe, and from a baseline behind it PnP came out metres off on the
+        simulator's walks. It stops at the first frame not taken; the frames before it stay unposed. Returns
+        (t, pose) oldest first."""
+        ref, pose, out = self.buffer[0][3], self.kfs[0], []
+        pts = px0 = px.astype(np.float32)
+        for t, img in reversed(self.abandoned):
+            if len(pts) < self.cfg.min_inliers:
+                break
+            p1, st, _ = cv2.calcOpticalFlowPyrLK(ref, img, pts.reshape(-1, 1, 2), None, **self.lk)
+            p0, st2, _ = cv2.calcOpticalFlowPyrLK(img, ref, p1, None, **self.lk)
+            ok = (st.ravel() == 1) & (st2.ravel() == 1)
+            ok &= np.linalg.norm(p0.reshape(-1, 2) - pts, axis=1) < self.cfg.refine_max_px
+            p1 = p1.reshape(-1, 2)[ok]
+            located = self._pnp(xyz[ok], self._u(p1), pose)
+            if located is None:
+                break
+            r_rel = located[:, :3] @ self.kfs[0][:, :3].T
+            if self._parallax(r_rel, self._u(px0[ok]), self._u(p1)) >= self.cfg.init_parallax_px * self.px:
+                break
+            pose, ref, pts, px0, xyz = located, img, p1, px0[ok], xyz[ok]
+            out.append((t, pose))
+        self.n_unposed += len(self.abandoned) - len(out)
+        return out[::-1]
 
     # ------------------------------------------------------------------ tracking
     def _locate(self, t: float, img: np.ndarray) -> None:
