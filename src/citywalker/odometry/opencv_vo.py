@@ -53,6 +53,9 @@ MIN_CALIB_KEYFRAMES = 4  # fewer keyframes than this are never self-calibrated o
 CONDITIONING_MARGIN = 2.0  # see _Calibration.improves
 # the two fixed keyframes of a sliding adjustment window must be at least this share of its extent apart
 MIN_FIXED_BASELINE = 0.05
+# a reference view that is fading (under 60 % of its tracks left) initialises only when this share of the tracks
+# left fits the essential matrix (its first two keyframes stay fixed for good: a weak pair is never corrected)
+FADING_INLIER_SHARE = 0.5
 
 
 @dataclass
@@ -478,9 +481,9 @@ class _Tracker:
         can leave the view within one frame of plenty of parallax)."""
         cfg = self.cfg
         self.buffer.append((t, self.tid.copy(), self.pts.copy(), img))
-        if len(self.pts) >= 2 * cfg.min_inliers and self._initialise():
-            return
         lost = len(self.pts) < 0.6 * len(self.buffer[0][1])  # the reference view is fading: start again here
+        if len(self.pts) >= 2 * cfg.min_inliers and self._initialise(FADING_INLIER_SHARE if lost else 0.0):
+            return
         if len(self.pts) < 2 * cfg.min_inliers or len(self.buffer) > cfg.max_init_frames or lost:
             self.abandoned += [(tb, ib) for tb, _, _, ib in self.buffer[:-1]]
             drop = max(0, len(self.abandoned) - cfg.backfill_frames)
@@ -489,7 +492,7 @@ class _Tracker:
             self.n_init_restarts += 1
             self._start(t, img)
 
-    def _initialise(self) -> bool:
+    def _initialise(self, min_share: float) -> bool:
         """The two-view start: an essential matrix between the attempt's first frame and the latest, the map
         triangulated from it, and the frames between (and abandoned before) located against it."""
         cfg, img = self.cfg, self.buffer[-1][3]
@@ -501,7 +504,7 @@ class _Tracker:
             return False
         e = e[:3]  # several solutions come stacked; the first is the best supported
         n, r, tv, mask = cv2.recoverPose(e, xa, xb, self.k, mask=mask)
-        if n < cfg.min_inliers or self._parallax(r, xa, xb) < cfg.init_parallax_px * self.px:
+        if n < max(cfg.min_inliers, min_share * len(xa)) or self._parallax(r, xa, xb) < cfg.init_parallax_px * self.px:
             return False  # mostly rotation so far: wait for more baseline
         p1 = np.hstack([r, tv.reshape(3, 1)])
         inl = mask.ravel() > 0
