@@ -73,3 +73,29 @@ def test_distortion_is_what_bends_the_turn(kitti07):
     e0, e1 = evaluate(without, gt), evaluate(given, gt)
     assert e0.ate_percent > 0.4  # measured 0.66 %
     assert e1.ate_percent <= 0.25 and e1.ate_rmse <= 0.1
+
+
+@pytest.mark.slow
+def test_a_lens_whose_k2_cancels_k1_at_the_edges_is_found(kitti07):
+    """Fisheye-like lenses pair a negative k1 with a positive k2 that undoes much of it towards the image edges,
+    so k1 alone is not significant: the pair is tried together. The frames are seen through the lens k1 = −0.10,
+    k2 = +0.13 exactly (each output pixel samples the frame at its undistorted position); their own residual
+    k1 ≈ +0.018 adds to the first term. Without the pair the estimate stayed at k1 = 0 and ATE 1.29 %."""
+    gt = read_kitti(kitti07 / "poses.txt", kitti07 / "times.txt")
+    files = sorted((kitti07 / "image_0").glob("*.png"))
+    h, w = cv2.imread(str(files[0]), cv2.IMREAD_GRAYSCALE).shape
+    lens = replace(K, k1=-0.10, k2=0.13)
+    xs, ys = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+    at = lens.undistort_pixels(np.c_[xs.ravel(), ys.ravel()]).astype(np.float32)
+    mx, my = at[:, 0].reshape(h, w), at[:, 1].reshape(h, w)
+    frames = (
+        (t, cv2.remap(cv2.imread(str(f), cv2.IMREAD_GRAYSCALE), mx, my, cv2.INTER_LINEAR))
+        for t, f in zip(gt.t, files, strict=True)
+    )
+    res = build_backend("opencv").run(frames, K, ClipSpan("k07", kitti07, gt.t[0], gt.t[-1], ("k1", "k2", "k3")))
+    params = res.stats["calibration"]["params"]
+    assert params["k1"]["origin"] == "estimated" and params["k2"]["origin"] == "estimated"
+    assert params["k1"]["value"] == pytest.approx(-0.10 + 0.018, abs=0.02)
+    assert params["k2"]["value"] == pytest.approx(0.13, abs=0.03)
+    (s,) = res.segments
+    assert len(s.t) == 80 and evaluate(Trajectory(s.t, s.poses), gt).ate_percent <= 0.25

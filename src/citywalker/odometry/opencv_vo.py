@@ -777,11 +777,19 @@ class _Tracker:
                 self._set_camera(replace(self.cam, k1=guess[0]))  # the map was built without it: track again
                 self.replay.now = True
                 return
+        paired = False  # whether k1 and k2 are being tried together, k1 alone not having been significant
         while free:  # the camera in use holds the values of whatever is not free
             a = self._adjust(first, cfg.calib_iterations, free, max_points=cfg.calib_points)
             if a is None:
                 break
             drop = c.weak(a.result, free, cfg)
+            if drop == ("k1",) and c.order == 0 and "k2" in c.radial and not paired:
+                # a lens whose k2 partly cancels k1 towards the edges (fisheyes: k1 ≈ −0.15, k2 ≈ +0.07) shows
+                # no significant k1 alone; the pair is judged by k2, the highest term
+                paired, free = True, (*free, "k2")
+                continue
+            if paired and "k2" in drop:
+                drop = (*drop, "k1")
             if not drop:
                 if c.improves(a.result, free):
                     c.adopt(a.result, free)
