@@ -46,6 +46,7 @@ from citywalker.camera import Intrinsics
 from citywalker.config import to_dict
 from citywalker.odometry.base import ClipSpan, OdometryBackend, OdometryResult, TrackedSegment, register_backend
 from citywalker.odometry.bundle import INTRINSIC_DIMS, Adjustment, IntrinsicsPrior, bundle_adjust
+from citywalker.odometry.flow import track_lk
 from citywalker.odometry.radial_scan import scan_k1
 
 RADIAL = ("k1", "k2", "k3")  # radial distortion terms, in the order a self-calibration adds them
@@ -442,14 +443,8 @@ class _Tracker:
         """LK-track all points into `img`, dropping failed tracks; `prev_pts` keeps their previous positions."""
         if len(self.pts) == 0:
             return
-        p0 = self.pts.reshape(-1, 1, 2)
-        p1, st1, _ = cv2.calcOpticalFlowPyrLK(self.prev, img, p0, None, **self.lk)
+        p1, ok = track_lk(self.prev, img, self.pts, self.lk, self.cfg.fb_max_px)
         h, w = img.shape[:2]
-        ok = st1.ravel() == 1
-        if self.cfg.fb_max_px > 0:
-            p0b, st2, _ = cv2.calcOpticalFlowPyrLK(img, self.prev, p1, None, **self.lk)
-            ok &= (st2.ravel() == 1) & (np.linalg.norm(p0b.reshape(-1, 2) - self.pts, axis=1) < self.cfg.fb_max_px)
-        p1 = p1.reshape(-1, 2)
         ok &= (p1[:, 0] >= 0) & (p1[:, 0] < w - 1) & (p1[:, 1] >= 0) & (p1[:, 1] < h - 1)
         self.prev_pts = self.pts
         self._keep(ok)
@@ -482,9 +477,10 @@ class _Tracker:
         cfg = self.cfg
         self.buffer.append((t, self.tid.copy(), self.pts.copy(), img))
         lost = len(self.pts) < 0.6 * len(self.buffer[0][1])  # the reference view is fading: start again here
-        if len(self.pts) >= 2 * cfg.min_inliers and self._initialise(FADING_INLIER_SHARE if lost else 0.0):
+        few = len(self.pts) < 2 * cfg.min_inliers
+        if not few and self._initialise(FADING_INLIER_SHARE if lost else 0.0):
             return
-        if len(self.pts) < 2 * cfg.min_inliers or len(self.buffer) > cfg.max_init_frames or lost:
+        if few or len(self.buffer) > cfg.max_init_frames or lost:
             self.abandoned += [(tb, ib) for tb, _, _, ib in self.buffer[:-1]]
             drop = max(0, len(self.abandoned) - cfg.backfill_frames)
             self.n_unposed += drop
@@ -562,11 +558,8 @@ class _Tracker:
         for t, img in reversed(self.abandoned):
             if len(pts) < self.cfg.min_inliers:
                 break
-            p1, st, _ = cv2.calcOpticalFlowPyrLK(ref, img, pts.reshape(-1, 1, 2), None, **self.lk)
-            p0, st2, _ = cv2.calcOpticalFlowPyrLK(img, ref, p1, None, **self.lk)
-            ok = (st.ravel() == 1) & (st2.ravel() == 1)
-            ok &= np.linalg.norm(p0.reshape(-1, 2) - pts, axis=1) < self.cfg.refine_max_px
-            p1 = p1.reshape(-1, 2)[ok]
+            p1, ok = track_lk(ref, img, pts, self.lk, self.cfg.refine_max_px)
+            p1 = p1[ok]
             located = self._pnp(xyz[ok], self._u(p1), pose)
             if located is None:
                 break

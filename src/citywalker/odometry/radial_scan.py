@@ -21,6 +21,7 @@ import cv2
 import numpy as np
 
 from citywalker.camera import Intrinsics
+from citywalker.odometry.flow import track_lk
 
 SCAN_K1 = np.round(np.arange(-0.45, 0.1501, 0.05), 3)  # k1 values tried (normalised at the camera's focal length)
 TRUNCATE_PX = 2.0  # Sampson distances are counted up to this (MSAC)
@@ -36,10 +37,8 @@ def chain_tracks(frames: list[np.ndarray], lk: dict, max_points: int = 800) -> t
     p0 = p0.reshape(-1, 2)
     p, ok = p0.copy(), np.ones(len(p0), bool)
     for a, b in zip(frames[:-1], frames[1:], strict=True):
-        q, st, _ = cv2.calcOpticalFlowPyrLK(a, b, p.reshape(-1, 1, 2).astype(np.float32), None, **lk)
-        back, st2, _ = cv2.calcOpticalFlowPyrLK(b, a, q, None, **lk)
-        ok &= (st.ravel() == 1) & (st2.ravel() == 1) & (np.linalg.norm(back.reshape(-1, 2) - p, axis=1) < FB_MAX_PX)
-        p = q.reshape(-1, 2)
+        p, held = track_lk(a, b, p, lk, FB_MAX_PX)
+        ok &= held
     return p0[ok].astype(np.float64), p[ok].astype(np.float64)
 
 
