@@ -7,9 +7,17 @@ import math
 import numpy as np
 import pytest
 
+from citywalker.dataset.evalset import EvalSet
 from citywalker.dataset.format import Dataset, DatasetError
 from citywalker.dataset.gps import format_gps
-from citywalker.dataset.samples import SampleConfig, SampleIndex, build_eval_set, draw_sample, label_grid
+from citywalker.dataset.samples import (
+    SampleConfig,
+    SampleIndex,
+    build_eval_set,
+    draw_sample,
+    label_grid,
+    write_eval_set,
+)
 from citywalker.geometry import GeoReference, make_pose, rotvec_to_rot
 from citywalker.trajectory import Trajectory
 
@@ -180,11 +188,25 @@ def test_eval_set_is_deterministic_and_round_trips(make_dataset, paths, tmp_path
     assert not np.array_equal(a.coords, c.coords)
     assert a.flags is None and a.info["seed"] == 7 and a.info["sample_config"]["stride"] == 2
     a.save(tmp_path / "val.npz")
-    from citywalker.dataset.evalset import EvalSet
-
     d = EvalSet.load(tmp_path / "val.npz")
     np.testing.assert_array_equal(d.coords, a.coords)
     assert d.clip_ids.tolist() == ["walk"] * len(a)
+
+
+def test_a_stored_eval_set_serves_configs_that_differ_only_in_training_draws(make_dataset, paths):
+    ds = l_dataset(make_dataset, paths, splits={"walk": "val"})
+    path, built = write_eval_set(ds, "val", seed=3, config=SampleConfig(stride=2))
+    assert built
+    kept = EvalSet.load(path).coords
+    # augmentation and stop labels never enter an evaluation set's arrays: the stored set is kept as it is
+    same = SampleConfig(stride=2, heading_aug_prob=0.9, target_noise_std=2.0)
+    np.testing.assert_array_equal(build_eval_set(ds, "val", seed=3, config=same).coords, kept)
+    assert write_eval_set(ds, "val", seed=3, config=same) == (path, False)
+    assert write_eval_set(ds, "val", seed=3, config=SampleConfig(stride=2, stop_labels=True)) == (path, False)
+    # input noise does: refused, and the file is left untouched
+    with pytest.raises(DatasetError, match="another sample config"):
+        write_eval_set(ds, "val", seed=3, config=SampleConfig(stride=2, noise_std=0.3))
+    np.testing.assert_array_equal(EvalSet.load(path).coords, kept)
 
 
 def test_gps_history_matches_the_pose_history(make_dataset, paths):

@@ -594,17 +594,34 @@ def build_eval_set(dataset: Dataset, split: str, seed: int, config: SampleConfig
     )
 
 
+TRAINING_ONLY_FIELDS = (
+    "route_target_prob",
+    "heading_aug_prob",
+    "heading_aug_deg",
+    "heading_aug_max_steps",
+    "target_noise_std",
+    "stop_labels",
+)
+"""`SampleConfig` fields that change only training draws (`augment=True`) or labels an evaluation set does not
+store: a set drawn under other values of these is the same set."""
+
+
+def eval_identity(sample_config: dict[str, Any]) -> dict[str, Any]:
+    """The part of a sample config (as a dict) that decides an evaluation set's arrays."""
+    return {k: v for k, v in sample_config.items() if k not in TRAINING_ONLY_FIELDS}
+
+
 def write_eval_set(
     dataset: Dataset, split: str, seed: int = 0, config: SampleConfig | None = None, overwrite: bool = False
 ) -> tuple[Path, bool]:
     """Build `eval/<split>.npz` once; returns (path, built). An existing set is kept when it was drawn with the
-    same seed and sample config, refused (DatasetError) when not, unless `overwrite` (which drops any scenario
-    flags stored with it)."""
+    same seed and a sample config that draws the same arrays (`eval_identity`), refused (DatasetError) when
+    not, unless `overwrite` (which drops any scenario flags stored with it)."""
     config = config or SampleConfig()
     path = eval_set_path(dataset.root, split)
     if path.exists() and not overwrite:
         old = EvalSet.load(path).info
-        if old.get("seed") == seed and old.get("sample_config") == to_dict(config):
+        if old.get("seed") == seed and eval_identity(old.get("sample_config") or {}) == eval_identity(to_dict(config)):
             return path, False
         raise DatasetError(
             f"{path}: drawn with seed {old.get('seed')} and another sample config; pass overwrite to redraw it "
