@@ -130,3 +130,29 @@ def test_a_guard_holds_the_robot_without_planning_and_the_planner_is_told_on_rel
     assert len(held) == 5 and all(s.command.is_stop and not s.new_plan for s in held)
     assert planner.plans[0] == pytest.approx(1.0) and planner.resumed == [(pytest.approx(1.0), pytest.approx(1.0))]
     assert steps[-1].status == "ok" and robot.y > 0.5 and guard.calls == 10
+
+
+def test_a_plan_that_stands_holds_the_robot_still_while_it_is_in_use():
+    """A stop head's plan (zeroed waypoints, `stands`) carried to a later pose lies behind a robot still rolling
+    to a halt: the runtime must stand the robot still, not turn it back towards where the plan was made."""
+    import dataclasses
+
+    class StopsAt(StraightPlanner):
+        """Walks north; its plan made at 1 s stands (like `Navigator` with a stop head)."""
+
+        def plan(self, t, frame, pose, goal):
+            p = super().plan(t, frame, pose, goal)
+            if 0.5 < t < 1.5:
+                return dataclasses.replace(p, waypoints=np.zeros_like(p.waypoints), stop_prob=0.9, stands=True)
+            return p
+
+    robot = UnicycleRobot()
+    rt, tracker = make(robot, [[0.0, 5.0], [0.0, 10.0]])
+    rt.plan_period = 1.0  # plans at 0, 1, 2 s: each carried over four 0.2 s control steps
+    rt.planner = StopsAt(1.0)
+    steps = [rt.step() for _ in range(15)]
+    stood = [s for s in steps if s.status == "stop_head"]
+    # the plan made at 1.0 s is in use for five steps: stopped, heading unchanged, then it walks on at 2.0 s
+    assert [round(s.t, 1) for s in stood] == [1.0, 1.2, 1.4, 1.6, 1.8]
+    assert all(s.command.is_stop for s in stood) and robot.h == 0.0
+    assert steps[-1].status == "ok" and robot.y > 1.5 and not tracker.done

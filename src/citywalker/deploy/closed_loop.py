@@ -153,7 +153,8 @@ class EpisodeResult:
     """One finished episode; `collided_with` what the first collision hit (building, pedestrian, a prop kind);
     `red_light_encounters` the red phases met at the route's crossings, `red_light_violations` how many of those
     it stepped on at red, `red_wait_s` the seconds it stood at those curbs while red; `guard_stop_s` /
-    `guard_false_stop_s` the seconds the stop layer held it, and of those the false stops; `trajectory` (N, 3)
+    `guard_false_stop_s` the seconds the stop layer held it, and of those the false stops; `stop_head_s` /
+    `stop_head_false_s` the same for a policy's learned stop head (`Plan.stands`); `trajectory` (N, 3)
     t, east, north (truth) and `estimate` (N, 2) the robot's belief."""
 
     planner: str
@@ -177,6 +178,8 @@ class EpisodeResult:
     red_wait_s: float = 0.0
     guard_stop_s: float = 0.0
     guard_false_stop_s: float = 0.0
+    stop_head_s: float = 0.0
+    stop_head_false_s: float = 0.0
     route: list[list[float]] = field(default_factory=list)
     trajectory: list[list[float]] = field(default_factory=list)
     estimate: list[list[float]] = field(default_factory=list)
@@ -228,16 +231,16 @@ def run_episode(
     controller = Controller(ControllerConfig(max_v=r.max_v, max_omega=r.max_omega, lookahead=min(1.0, step_length)))
     runtime = Runtime(robot, planner, estimator, tracker, controller, plan_hz=cfg.plan_hz or None, guard=guard)
     period = 1.0 / cfg.robot.sim.control_hz
-    estimate, steps, held, false_held = [], 0, 0.0, 0.0
+    estimate, steps = [], 0
+    held = {"red_light": [0.0, 0.0], "stop_head": [0.0, 0.0]}  # status → [seconds held, of them false]
     while not robot.done and not tracker.done:
-        if guard is not None:
-            red_near = robot.env.red_crossing_near(FALSE_STOP_M)  # the truth, before the step moves the robot
+        red_near = robot.env.red_crossing_near(FALSE_STOP_M)  # the truth, before the step moves the robot
         step = runtime.step()
         steps += 1
         estimate.append([np.nan, np.nan] if step.pose is None else [step.pose.east, step.pose.north])
-        if step.status == "red_light":
-            held += period
-            false_held += 0.0 if red_near else period
+        if step.status in held:
+            held[step.status][0] += period
+            held[step.status][1] += 0.0 if red_near else period
     ep = robot.env.episode
     outcome = ep.outcome or ("stopped_short" if tracker.done else "timeout")
     traj = np.asarray(ep.trajectory)
@@ -262,8 +265,10 @@ def run_episode(
         red_light_encounters=int(ep.red_light_encounters),
         red_light_violations=sum(p["entered_on"] == "red" for p in ep.red_phases),
         red_wait_s=float(sum(p["waited_s"] for p in ep.red_phases)),
-        guard_stop_s=round(held, 3),
-        guard_false_stop_s=round(false_held, 3),
+        guard_stop_s=round(held["red_light"][0], 3),
+        guard_false_stop_s=round(held["red_light"][1], 3),
+        stop_head_s=round(held["stop_head"][0], 3),
+        stop_head_false_s=round(held["stop_head"][1], 3),
         route=route.local.round(3).tolist(),
         trajectory=traj[:, :3].round(3).tolist(),
         estimate=np.asarray(estimate).round(3).tolist(),

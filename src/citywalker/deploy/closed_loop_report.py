@@ -7,7 +7,8 @@ Each rate stands beside its 95 % interval (`citywalker.stats`), since a group re
   nothing; `red_light_crossings` per episode (every entry on red) is kept beside it;
 - pedestrians: episodes that ended touching a pedestrian (Wilson) and contacts per km walked (exact Poisson);
 - the red-light stop layer (`+stop` planners): seconds it held the robot, and how many of them were false
-  stops (no red crossing of the route within `FALSE_STOP_M` by the simulator's truth);
+  stops (no red crossing of the route within `FALSE_STOP_M` by the simulator's truth); the same for a policy's
+  learned stop head (the seconds it stood the robot, and of them false);
 - the share of the position error walked: over every step, the robot's true offset across the route regressed
   on its estimate's error across the route (through the origin, sign flipped): 1 = it walks all of the error
   (it keeps its belief on the route line), 0 = the images keep it where it should be whatever it believes;
@@ -93,6 +94,8 @@ def summarise(results: list) -> list[dict[str, Any]]:
                     "contacts_per_km_ci": rate_interval(contacts, km),
                     "guard_stop_s": stop_s,
                     "guard_false_stop_s": sum(r.guard_false_stop_s for r in rs),
+                    "stop_head_s": sum(r.stop_head_s for r in rs),
+                    "stop_head_false_s": sum(r.stop_head_false_s for r in rs),
                     "error_walked": error_walked(rs),
                     "time_to_goal": float(np.mean([r.time for r in ok])) if ok else None,
                     "path_length_ratio": float(np.mean([r.path_length / r.route_length for r in ok])) if ok else None,
@@ -118,6 +121,7 @@ def headline_table(rows: list[dict[str, Any]]) -> str:
     """Per planner and GPS level, all routes: success, red lights (of the episodes that met red), pedestrians."""
     cols = ["planner", "GPS σ (m)", "episodes", "success (95 % CI)", "met red", "crossed on red (of met red)"]
     cols += ["pedestrian contact", "contacts / km (95 % CI)", "error walked", "stop layer held (false) s"]
+    cols += ["stop head stood (false) s"]
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     for r in rows:
         if r["group"] != "all":
@@ -127,11 +131,12 @@ def headline_table(rows: list[dict[str, Any]]) -> str:
             lo, hi = r["contacts_per_km_ci"]
             per_km = f"{r['contacts_per_km']:.2f} ({lo:.2f}–{hi:.2f})"
         held = f"{r['guard_stop_s']:.0f} ({r['guard_false_stop_s']:.0f})" if r["guard_stop_s"] else "—"
+        stood = f"{r['stop_head_s']:.0f} ({r['stop_head_false_s']:.0f})" if r["stop_head_s"] else "—"
         red = r["red_light"]
         walked = "—" if r["error_walked"] is None else f"{100 * r['error_walked']:.0f} %"
         lines.append(
             f"| {r['planner']} | {r['gps_noise']:g} | {r['episodes']} | {_pct(r['success'])} | {red['n']} "
-            f"| {_pct(red)} | {_pct(r['pedestrian_contact'])} | {per_km} | {walked} | {held} |"
+            f"| {_pct(red)} | {_pct(r['pedestrian_contact'])} | {per_km} | {walked} | {held} | {stood} |"
         )
     return "\n".join(lines) + "\n"
 

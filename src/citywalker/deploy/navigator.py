@@ -63,6 +63,9 @@ class Plan:
         arrival_prob: probability that the sub-goal is reached, or None when the planner has no arrival head.
         dt: seconds between consecutive waypoints (the policy's label period).
         stop_prob: probability that the robot must stand now, from a policy's stop head (None without one).
+        stands: the stop head says stand (`stop_prob` ≥ the navigator's `stop_threshold`): the runtime holds the
+            robot still while this plan is in use. Its zeroed waypoints are not a target: carried to a later
+            pose they would lie behind a robot still rolling to a halt and turn it away from what made it stop.
     """
 
     t: float
@@ -71,6 +74,7 @@ class Plan:
     arrival_prob: float | None
     dt: float
     stop_prob: float | None = None
+    stands: bool = False
 
     def world(self) -> np.ndarray:
         """(5, 2) waypoints in local metres (east, north)."""
@@ -250,10 +254,11 @@ class Navigator:
         out = self.policy.outputs(obs, coords)
         waypoints = out.waypoints[0].double().cpu().numpy() * self.step_length
         stop = None if out.stop_logits is None else float(torch.sigmoid(out.stop_logits[0, 0]))
-        if stop is not None and stop >= self.stop_threshold:
+        stands = stop is not None and stop >= self.stop_threshold
+        if stands:
             waypoints = np.zeros_like(waypoints)
         arrival = float(torch.sigmoid(out.arrival_logits[0, 0]))
-        return Plan(t, pose, waypoints, arrival, 1.0 / self.rate_hz, stop)
+        return Plan(t, pose, waypoints, arrival, 1.0 / self.rate_hz, stop, stands)
 
 
 class StraightPlanner:

@@ -8,6 +8,8 @@ loop carries plans over instead of re-planning on the same frame. Bad or stale i
 robot is stopped and the step says why. A `guard` (`citywalker.deploy.safety.RedLightStop`) may hold the robot
 whatever the plan says (status `red_light`). While it holds, nothing is planned; on release a planner with a
 `resume_after_hold(t, pose_t)` method (the `Navigator`) is told, so that the hold does not enter its history.
+A plan that `stands` (a policy's learned stop head) holds the robot still (status `stop_head`) while it is in use;
+the planner goes on planning, so that its stop head sees the light change.
 """
 
 from __future__ import annotations
@@ -32,8 +34,8 @@ if TYPE_CHECKING:
 class Step:
     """What one control step did: the pose, the plan in use (new or carried over), the command and the
     sub-goal index after the step. `status` is the command's status, `no_position` before a first fix,
-    `stale_position: …` / `bad_input: …` (with the reason) when the planner refused its input, or `red_light`
-    when the guard held the robot."""
+    `stale_position: …` / `bad_input: …` (with the reason) when the planner refused its input, `red_light`
+    when the guard held the robot, or `stop_head` when the plan in use stands (`Plan.stands`)."""
 
     t: float
     pose: Pose | None
@@ -104,6 +106,8 @@ class Runtime:
         self.tracker.update(pose.xy, self.plan.arrival_prob if new_plan else None)
         if self.tracker.index != before:
             self._replan = True  # the plan aimed at the old sub-goal (still close by): re-plan next step
+        if status is None and self.plan is not None and self.plan.stands and not self.tracker.done:
+            status = stop = "stop_head"
         if status is not None:
             command = Command(0.0, 0.0, stop)
         else:
