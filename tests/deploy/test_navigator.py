@@ -152,8 +152,8 @@ def test_a_policy_with_a_stop_head_stands_while_it_says_so(tmp_path):
     plans = {}
     for bias in (-10.0, 10.0):
         with torch.no_grad():
-            model.stop_predictor.weight.zero_()
-            model.stop_predictor.bias.fill_(bias)
+            model.stop_predictor[-1].weight.zero_()
+            model.stop_predictor[-1].bias.fill_(bias)
         path = tmp_path / f"stop{bias}.ckpt"
         save_policy(path, model, TINY_ENCODER, spec=PolicySpec.reference())
         nav = Navigator(citywalker.load_policy(str(path)), step_length=1.0)
@@ -161,4 +161,5 @@ def test_a_policy_with_a_stop_head_stands_while_it_says_so(tmp_path):
     go, stand = plans[-10.0], plans[10.0]
     assert go.stop_prob == pytest.approx(1 / (1 + math.exp(10.0))) and np.abs(go.waypoints).max() > 0.01
     assert stand.stop_prob == pytest.approx(1 / (1 + math.exp(-10.0))) and np.all(stand.waypoints == 0.0)
+    assert stand.stands and not go.stands
     assert stand.arrival_prob == pytest.approx(go.arrival_prob)  # the rest of the network is the same

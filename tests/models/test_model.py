@@ -42,28 +42,30 @@ def test_forward_shapes_and_cumulative_waypoints():
     torch.testing.assert_close(out.arrival_logits, model.arrive_predictor(hidden))
 
 
-def test_a_stop_head_adds_one_output_and_nothing_else():
+@pytest.mark.parametrize("stop_input", ["frame", "hidden"])
+def test_a_stop_head_adds_one_output_and_nothing_else(stop_input):
     import dataclasses
 
     torch.manual_seed(0)
     plain = CityWalkerModel(SMALL, encoder_dim=32).eval()
     torch.manual_seed(0)
-    with_stop = CityWalkerModel(dataclasses.replace(SMALL, stop_head=True), encoder_dim=32).eval()
+    with_stop = CityWalkerModel(dataclasses.replace(SMALL, stop_head=True, stop_input=stop_input), encoder_dim=32)
+    with_stop.eval()
     extra = set(with_stop.state_dict()) - set(plain.state_dict())
-    assert (
-        extra == {"stop_predictor.weight", "stop_predictor.bias"}
-        and plain(torch.randn(1, 5, 32), torch.randn(1, 6, 2)).stop_logits is None
-    )
+    assert all(k.startswith("stop_predictor.") for k in extra) and extra
+    assert plain(torch.randn(1, 5, 32), torch.randn(1, 6, 2)).stop_logits is None
     with_stop.load_state_dict(plain.state_dict(), strict=False)
     obs, coords = torch.randn(3, 5, 32), torch.randn(3, 6, 2)
     a, b = plain(obs, coords), with_stop(obs, coords)
     torch.testing.assert_close(a.waypoints, b.waypoints)
-    hidden = with_stop.predictor_mlp(
-        with_stop.predictor(
-            torch.cat([obs, with_stop.compress_goal_enc(with_stop.cord_embedding(coords)).unsqueeze(1)], 1)
-        ).reshape(3, -1)
-    )
-    torch.testing.assert_close(b.stop_logits, with_stop.stop_predictor(hidden))
+    if stop_input == "hidden":
+        tokens = torch.cat([obs, with_stop.compress_goal_enc(with_stop.cord_embedding(coords)).unsqueeze(1)], 1)
+        hidden = with_stop.predictor_mlp(with_stop.predictor(tokens).reshape(3, -1))
+        torch.testing.assert_close(b.stop_logits, with_stop.stop_predictor(hidden))
+    else:  # the current frame's features alone: neither the past frames nor the positions move it
+        torch.testing.assert_close(b.stop_logits, with_stop.stop_predictor(obs[:, -1]))
+        other = torch.cat([torch.randn(3, 4, 32), obs[:, -1:]], 1)
+        torch.testing.assert_close(with_stop(other, torch.randn(3, 6, 2)).stop_logits, b.stop_logits)
 
 
 def test_mlp_has_no_relu_after_last_layer():

@@ -7,9 +7,11 @@ tokens, flattened (6·width), go through an MLP (→ 256 → 128 → 64 → 32, 
 two heads: Linear(32 → 10) gives per-step deltas that are summed cumulatively into 5 waypoints, Linear(32 → 1)
 gives the arrival logit. The 5 output tokens at the observation positions are the feature-hallucination outputs,
 trained to equal the encoder's features of the 5 future frames t+1 … t+5. With `ModelConfig.stop_head` a third
-head, Linear(32 → 1), gives the logit that the agent must stand now (at a red light ahead at its curb): a learned
-wait the runtime obeys (`citywalker.deploy.navigator`); checkpoints without it say so in their config and load
-as before.
+head gives the logit that the agent must stand now (at a red light ahead at its curb): a learned wait the
+runtime obeys (`citywalker.deploy.navigator`). It reads the current frame's features alone (`stop_input`
+"frame": BatchNorm(D), Linear(D → 64), ReLU, Linear(64 → 1)), or the shared 32-d hidden state of frames and positions
+("hidden": Linear(32 → 1)), which learns that a standing history means standing and then waits through the
+green. Checkpoints without a stop head say so in their config and load as before.
 
 When D ≠ width (e.g. EfficientNet-Lite0's 1280-d features into a 256-wide transformer) the observation features
 are projected in (`compress_obs_enc`, Linear D → width) and the hallucinated features projected back out
@@ -30,6 +32,9 @@ from torch import nn
 from citywalker.models.coords import PolarFourierEncoder
 from citywalker.spec import CONTEXT, HORIZON
 
+STOP_INPUTS = ("frame", "hidden")
+STOP_FRAME_HIDDEN = 64  # hidden units of the stop head on a frame's features
+
 
 @dataclass
 class ModelConfig:
@@ -44,6 +49,8 @@ class ModelConfig:
         num_freqs: Fourier frequencies of the coordinate encoder (2^0 … 2^(F−1)).
         mlp_dims: hidden sizes of the MLP after the transformer; the last one feeds the heads.
         stop_head: a head that predicts whether the agent must stand now (red light ahead at its curb).
+        stop_input: what the stop head reads: `frame` (the current frame's features: the light, not the history)
+            or `hidden` (the network's hidden state, past positions included).
     """
 
     width: int = 768
@@ -54,6 +61,7 @@ class ModelConfig:
     num_freqs: int = 6
     mlp_dims: tuple[int, ...] = (256, 128, 64, 32)
     stop_head: bool = False
+    stop_input: str = "frame"
 
     def validate(self) -> None:
         if self.width <= 0 or self.width % 2:
@@ -68,6 +76,8 @@ class ModelConfig:
             raise ValueError(f"mlp_dims must be a non-empty list of positive sizes, got {list(self.mlp_dims)}")
         if self.num_freqs < 1:
             raise ValueError(f"num_freqs must be ≥ 1, got {self.num_freqs}")
+        if self.stop_input not in STOP_INPUTS:
+            raise ValueError(f"stop_input must be one of {', '.join(STOP_INPUTS)}, got {self.stop_input!r}")
 
 
 class ModelOutput(NamedTuple):
@@ -153,7 +163,14 @@ class CityWalkerModel(nn.Module):
         self.predictor_mlp = nn.Sequential(*layers)
         self.wp_predictor = nn.Linear(cfg.mlp_dims[-1], horizon * 2)
         self.arrive_predictor = nn.Linear(cfg.mlp_dims[-1], 1)
-        if cfg.stop_head:
+        if cfg.stop_head and cfg.stop_input == "frame":
+            self.stop_predictor = nn.Sequential(
+                nn.BatchNorm1d(encoder_dim),  # features of very different scales (a few lit pixels among them)
+                nn.Linear(encoder_dim, STOP_FRAME_HIDDEN),
+                nn.ReLU(),
+                nn.Linear(STOP_FRAME_HIDDEN, 1),
+            )
+        elif cfg.stop_head:
             self.stop_predictor = nn.Linear(cfg.mlp_dims[-1], 1)
 
     def forward(self, obs_features: torch.Tensor, coords: torch.Tensor) -> ModelOutput:
@@ -173,7 +190,9 @@ class CityWalkerModel(nn.Module):
         future = out[:, :c]
         if self.encoder_dim != self.cfg.width:
             future = self.feature_head(future)
-        stop = self.stop_predictor(hidden) if self.cfg.stop_head else None
+        stop = None
+        if self.cfg.stop_head:
+            stop = self.stop_predictor(obs_features[:, -1] if self.cfg.stop_input == "frame" else hidden)
         return ModelOutput(waypoints, arrival, future, stop)
 
     def num_parameters(self) -> int:

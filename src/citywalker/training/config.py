@@ -110,6 +110,10 @@ class TrainConfig:
             raise ConfigError("data.inputs 'frames' with the feature loss needs data.future_frames: true")
 
 
+STOP_HEAD_KEYS = ("stop_head", "stop_input")
+"""the `model` keys a fine-tuning file may set: the stop head is the one part of a CityWalker policy it may add"""
+
+
 def load_train_config(path: str | Path | None, overrides: list[str] | None = None) -> TrainConfig:
     """Read a training config (YAML, safe loader) with `a.b=value` overrides; defaults when `path` is None."""
     return load_config(TrainConfig, path, overrides)
@@ -118,7 +122,7 @@ def load_train_config(path: str | Path | None, overrides: list[str] | None = Non
 def finetune_config(path: str | Path, checkpoint: str | Path, overrides: list[str] | None = None) -> TrainConfig:
     """A fine-tuning config: the file's data / loss / optim / trainer sections with the starting checkpoint's
     model and encoder, or its family and network (a fine-tuning file must not set those: the weights fix them —
-    except `model.stop_head`, a head the fine-tuning of a CityWalker policy may add)."""
+    except the stop head (`STOP_HEAD_KEYS`), which the fine-tuning of a CityWalker policy may add)."""
     import yaml
 
     from citywalker.config import ConfigError, apply_overrides, from_dict, to_dict
@@ -132,23 +136,24 @@ def finetune_config(path: str | Path, checkpoint: str | Path, overrides: list[st
     if not isinstance(raw, dict):
         raise ConfigError(f"{path}: expected a mapping at the top level")
     taken = ("model", "encoder", "family", "network")
+    head_overrides = [f"model.{k}" for k in STOP_HEAD_KEYS]
     added = raw.get("model") if isinstance(raw.get("model"), dict) else {}
-    fixed = [k for k in taken if k in raw and k != "model"] + [f"model.{k}" for k in added if k != "stop_head"]
+    fixed = [k for k in taken if k in raw and k != "model"] + [f"model.{k}" for k in added if k not in STOP_HEAD_KEYS]
     if "model" in raw and not isinstance(raw["model"], dict):
         fixed.append("model")
     fixed += [
         o.split("=")[0]
         for o in overrides or []
-        if o.split(".")[0].split("=")[0] in taken and o.split("=")[0] != "model.stop_head"
+        if o.split(".")[0].split("=")[0] in taken and o.split("=")[0] not in head_overrides
     ]
     if fixed:
         raise ConfigError(f"{path}: fine-tuning takes model, encoder and family from {checkpoint}; remove {fixed}")
     policy = read_checkpoint(checkpoint).config
     if policy.family == "citywalker":
-        model = {**to_dict(policy.model), **{k: v for k, v in added.items() if k == "stop_head"}}
+        model = {**to_dict(policy.model), **{k: v for k, v in added.items() if k in STOP_HEAD_KEYS}}
         raw = dict(raw, model=model, encoder=to_dict(policy.encoder))
     else:
-        if "stop_head" in added or any(o.split("=")[0] == "model.stop_head" for o in overrides or []):
+        if set(added) & set(STOP_HEAD_KEYS) or any(o.split("=")[0] in head_overrides for o in overrides or []):
             raise ConfigError(f"{path}: the stop head is a CityWalker option; {checkpoint} is a {policy.family} policy")
         raw = dict(raw, family=policy.family, network=dict(policy.network))
     return from_dict(TrainConfig, apply_overrides(raw, overrides or []), source=str(path))

@@ -147,10 +147,10 @@ def load_initial_weights(module: CityWalkerLightning, path: str | Path) -> None:
                 f"{path}: trained with {name} = {getattr(old, name)}, but the fine-tuning data give "
                 f"{getattr(new, name)} (set data.samples.{name} to match)"
             )
-    added = module.model.cfg.stop_head and not ckpt.config.model.stop_head
-    if dataclasses.replace(ckpt.config.model, stop_head=module.model.cfg.stop_head) != module.model.cfg or (
-        ckpt.config.model.stop_head and not module.model.cfg.stop_head
-    ):
+    mine = module.model.cfg
+    added = mine.stop_head and not ckpt.config.model.stop_head
+    head = {"stop_head": mine.stop_head, "stop_input": mine.stop_input} if added else {}
+    if dataclasses.replace(ckpt.config.model, **head) != mine or (ckpt.config.model.stop_head and not mine.stop_head):
         raise CheckpointError(f"{path}: its model {ckpt.config.model} differs from the configured {module.model.cfg}")
     if ckpt.config.encoder_key != module.encoder_key:
         raise CheckpointError(
