@@ -8,7 +8,7 @@ import torch
 
 from citywalker.config import ConfigError
 from citywalker.models.encoders.base import build_encoder
-from citywalker.models.encoders.efficientnet import grid_mean
+from citywalker.models.encoders.colours import grid_pool
 
 
 @pytest.fixture(scope="module")
@@ -79,4 +79,45 @@ def test_mid_grid3_is_mid_then_grid3(encoders):
 def test_grid_means_are_torchs_adaptive_average_pooling(shape, grid):
     f = torch.rand(*shape, generator=torch.Generator().manual_seed(1))
     want = torch.nn.functional.adaptive_avg_pool2d(f, grid).flatten(1)
-    torch.testing.assert_close(grid_mean(f, grid), want, rtol=1e-6, atol=1e-6)
+    torch.testing.assert_close(grid_pool(f, grid), want, rtol=1e-6, atol=1e-6)
+
+
+@pytest.mark.parametrize("shape, grid", [((2, 3, 224, 224), (4, 8)), ((1, 2, 9, 11), (4, 5))])
+def test_grid_maxima_are_torchs_adaptive_max_pooling(shape, grid):
+    f = torch.rand(*shape, generator=torch.Generator().manual_seed(3))
+    want = torch.nn.functional.adaptive_max_pool2d(f, grid).flatten(1)
+    torch.testing.assert_close(grid_pool(f, grid, "max"), want, rtol=0, atol=0)
+
+
+def test_signal_colours_find_a_lit_lamp_and_ignore_brick_and_foliage():
+    from citywalker.models.encoders.colours import COLOUR_DIM, COLOUR_GRID, signal_colours
+
+    rows, cols = COLOUR_GRID
+    frame = torch.empty(1, 3, 224, 224)
+    frame[:, :] = torch.tensor([0.55, 0.25, 0.20]).view(1, 3, 1, 1)  # brick
+    frame[:, :, 150:, :] = torch.tensor([0.25, 0.40, 0.18]).view(1, 3, 1, 1)  # foliage, bottom rows
+    frame[:, :, 60:63, 100:103] = torch.tensor([0.95, 0.10, 0.10]).view(1, 3, 1, 1)  # a lit red lamp, 3 × 3 px
+    out = signal_colours(frame)
+    assert out.shape == (1, COLOUR_DIM)
+    cells = rows * cols
+    red_max = out[0, :cells].view(rows, cols)
+    # the lamp lies in row 60 // 56 = 1, column 100 // 28 = 3: 0.95 − 0.10 − 0.4 there, nothing anywhere else
+    assert red_max[1, 3] == pytest.approx(0.45) and (red_max > 0).sum() == 1
+    assert torch.all(out[0, cells : 3 * cells] == 0)  # no amber, no green (foliage is below the margin)
+    red_mean = out[0, 3 * cells : 4 * cells].view(rows, cols)
+    assert red_mean[1, 3] == pytest.approx(0.45 * 9 / (56 * 28))
+
+
+def test_the_colours_encoder_is_the_mid_features_and_the_colours_of_its_input():
+    from citywalker.models.encoders import build_encoder
+    from citywalker.models.encoders.colours import COLOUR_DIM, signal_colours
+    from citywalker.models.encoders.preprocess import resize
+
+    mid, both = build_encoder("efficientnet-lite0-mid"), build_encoder("efficientnet-lite0-mid-colours")
+    x = torch.rand(2, 3, 240, 320, generator=torch.Generator().manual_seed(4))
+    with torch.no_grad():
+        got = both(x)
+        want = torch.cat([mid(x), signal_colours(resize(x, (224, 224)))], dim=1)
+    assert both.dim == 2016 + COLOUR_DIM == got.shape[1] and both.key != mid.key
+    assert "colours" not in mid.describe()  # the caches made before keep their keys
+    torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-5)

@@ -87,9 +87,13 @@ def test_stop_head_is_exported_and_stops_the_navigator(tmp_path):
     assert abs(plans[0].stop_prob - plans[1].stop_prob) <= 1e-4
 
 
-@pytest.mark.parametrize("encoder, dim", [("efficientnet-lite0", 1280), ("efficientnet-lite0-mid", 2016)])
+@pytest.mark.parametrize(
+    "encoder, dim",
+    [("efficientnet-lite0", 1280), ("efficientnet-lite0-mid", 2016), ("efficientnet-lite0-mid-colours", 2208)],
+)
 def test_efficientnet_lite0_export_matches_torch(tmp_path, encoder, dim):
-    """The plain head and the demo's grid-pooled block 10 (`mid`: its cells exported as fixed slices)."""
+    """The plain head, the demo's grid-pooled block 10 (`mid`: its cells exported as fixed slices) and the same
+    with the signal colours of the input."""
     ckpt = _checkpoint(tmp_path / "lite.ckpt", EncoderConfig(encoder), CPU_SMALL, dim)
     dw, da = _parity(ckpt, tmp_path / "lite-onnx", (240, 320))
     assert dw <= 1e-4 and da <= 1e-4

@@ -8,7 +8,8 @@ tell an obstacle on the left from one on the right. With `pool="mid"` the output
 5: 112 channels at stride 16, 14 × 14 for the 224 input) averaged over a grid of 3 rows × 6 columns (2016-d):
 mid-level features keep the geometry of edges (curb, walls, the walk's borders) that the last layer has pooled
 into object categories, so they tell better where on the walk the camera stands. `pool="mid-grid3"` is both,
-concatenated (5856-d). Registered as `efficientnet-lite0` and `efficientnet-lite0-<pool>`.
+concatenated (5856-d). Registered as `efficientnet-lite0` and `efficientnet-lite0-<pool>`;
+`efficientnet-lite0-mid-colours` appends the signal-colour descriptor (`colours`: 192 numbers, 2208-d in all).
 The weights are a conversion of the TensorFlow Lite checkpoints, whose input normalisation is
 (x·255 − 127) / 128 (their stem batch-norm statistics match it; ImageNet mean/std does not).
 """
@@ -24,6 +25,7 @@ import torch
 from citywalker.errors import MissingDependencyError
 from citywalker.models.encoders import preprocess as pp
 from citywalker.models.encoders.base import FrameEncoder, register_encoder
+from citywalker.models.encoders.colours import COLOUR_DIM, grid_pool, signal_colours
 
 LITE_MEAN = (127.0 / 255.0,) * 3
 LITE_STD = (128.0 / 255.0,) * 3
@@ -55,32 +57,21 @@ class EfficientNetLite0Config:
     resize: (height, width) the frames are resized to (None = as they come).
     crop: centre crop (height, width) in source pixels before the resize (None = no crop).
     pool: how the maps become one vector: `avg`, `grid3`, `mid`, `mid-grid3` (see the module docstring).
+    colours: append the signal-colour descriptor of the network's input (`citywalker.models.encoders.colours`:
+        where lit red, amber and green are, which the pooled features lose for a lamp a few pixels wide).
     """
 
     resize: tuple[int, int] | None = (224, 224)
     crop: tuple[int, int] | None = None
     pool: Literal["avg", "grid3", "mid", "mid-grid3"] = "avg"
-
-
-def grid_mean(f: torch.Tensor, grid: tuple[int, int]) -> torch.Tensor:
-    """(B, C, H, W) → (B, C · rows · cols): the mean over each cell of a rows × cols grid, cells as
-    `adaptive_avg_pool2d` bounds them (row i spans ⌊iH/rows⌋ … ⌈(i+1)H/rows⌉), flattened channel-major like it.
-    Written out because ONNX export cannot take adaptive pooling over a map whose size it traces as symbolic
-    (EfficientNet's "same" padding is computed from the input); the cell bounds are fixed by the exported size."""
-    rows, cols = grid
-    h, w = int(f.shape[2]), int(f.shape[3])
-    cells = [
-        f[:, :, (i * h) // rows : -(-(i + 1) * h // rows), (j * w) // cols : -(-(j + 1) * w // cols)].mean(dim=(2, 3))
-        for i in range(rows)
-        for j in range(cols)
-    ]
-    return torch.stack(cells, dim=2).flatten(1)
+    colours: bool = False
 
 
 @register_encoder("efficientnet-lite0", config=EfficientNetLite0Config)
 @register_encoder("efficientnet-lite0-grid3", config=EfficientNetLite0Config, pool="grid3")
 @register_encoder("efficientnet-lite0-mid", config=EfficientNetLite0Config, pool="mid")
 @register_encoder("efficientnet-lite0-mid-grid3", config=EfficientNetLite0Config, pool="mid-grid3")
+@register_encoder("efficientnet-lite0-mid-colours", config=EfficientNetLite0Config, pool="mid", colours=True)
 class EfficientNetLite0(FrameEncoder):
     """(B, 3, H, W) RGB in [0, 1] → (B, 1280) pooled features ((B, 3840) with `pool="grid3"`, (B, 2016) with
     `pool="mid"`).
@@ -97,7 +88,7 @@ class EfficientNetLite0(FrameEncoder):
         super().__init__()
         self.config = config = config or EfficientNetLite0Config()
         resize, crop, pool = config.resize, config.crop, config.pool
-        self.pool, self.taps = pool, POOLS[pool]
+        self.pool, self.taps, self.colours = pool, POOLS[pool], bool(config.colours)
         try:
             from efficientnet_lite_pytorch import EfficientNet
         except ModuleNotFoundError:
@@ -118,6 +109,8 @@ class EfficientNetLite0(FrameEncoder):
                 f"efficientnet-lite0-{pool}",
                 sum(self._channels(i) * r * c for i, (r, c) in self.taps),
             )
+        if self.colours:
+            self.name, self.dim = f"{self.name}-colours", self.dim + COLOUR_DIM
 
     def _channels(self, tap: int) -> int:
         return 1280 if tap == HEAD else self.net._blocks[tap]._block_args.output_filters
@@ -141,8 +134,13 @@ class EfficientNetLite0(FrameEncoder):
             if last == HEAD:
                 maps[HEAD] = net._swish(net._bn1(net._conv_head(f)))
         if self.pool == "avg":
-            return maps[HEAD].mean(dim=(2, 3))
-        pooled = [grid_mean(maps[i], grid) for i, grid in self.taps]
+            pooled = [maps[HEAD].mean(dim=(2, 3))]
+        else:
+            pooled = [grid_pool(maps[i], grid) for i, grid in self.taps]
+        if self.colours:  # the input back in RGB [0, 1]
+            pooled.append(
+                signal_colours(x * torch.tensor(LITE_STD).view(1, 3, 1, 1) + torch.tensor(LITE_MEAN).view(1, 3, 1, 1))
+            )
         return torch.cat(pooled, dim=1)  # (B, Σ channels · cells)
 
     def describe(self) -> dict[str, Any]:
@@ -154,4 +152,5 @@ class EfficientNetLite0(FrameEncoder):
             "mean": list(LITE_MEAN),
             "std": list(LITE_STD),
             "pool": self.pool,
+            **({"colours": True} if self.colours else {}),  # absent otherwise: the earlier caches keep their keys
         }
