@@ -90,6 +90,23 @@ def test_crossing_routes_reach_their_light_early_in_a_red_phase(speed):
         assert w.surface(*path.at(s_in - 0.05)) != CROSSWALK and w.surface(*path.at(s_in + 0.05)) == CROSSWALK
 
 
+def test_crossing_routes_drawn_for_any_arrival_reach_their_light_on_green_too():
+    """`crossing_arrival="any"` (training runs) spreads the arrival over the cycle: by the schedule's own states,
+    about 15 of 40 s green, so both states come up; the default timing never arrives on green."""
+    w = World.generate(small_config().city, 5)
+    planner = RoutePlanner(w)
+    states = {"red": set(), "any": set()}
+    for arrival, seen in states.items():
+        rng = np.random.default_rng(2)
+        for _ in range(16):
+            path = planner.scenario("crossing", rng, crossing_arrival=arrival)
+            s_in, _, ci = path.crossings[0]
+            seen.add(w.crossing_state(ci, s_in / 1.0))
+    assert states["red"] == {"red"} and {"red", "green"} <= states["any"]
+    with pytest.raises(ValueError, match="crossing_arrival"):
+        planner.scenario("crossing", np.random.default_rng(0), crossing_arrival="green")
+
+
 def test_crossings_along_a_route_given_as_points():
     """The crossings of a route known only by its points are found again where the planner put them."""
     w = World.generate(small_config().city, 2)

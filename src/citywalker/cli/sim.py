@@ -8,7 +8,7 @@ from pathlib import Path
 from citywalker.cli.common import Stopwatch, add_command, pick
 from citywalker.config import ConfigError
 from citywalker.sim.camera import CAMERA_CLASSES
-from citywalker.sim.planner import ROUTE_KINDS
+from citywalker.sim.planner import CROSSING_ARRIVALS, ROUTE_KINDS
 
 
 def register(sub) -> None:
@@ -72,6 +72,12 @@ def register(sub) -> None:
     e.add_argument(
         "--clearance", type=float, default=0.5, help="metres the expert keeps from static obstacles (default 0.5)"
     )
+    e.add_argument(
+        "--crossing-arrival",
+        choices=CROSSING_ARRIVALS,
+        default="red",
+        help="crossing routes reach their light timed into red (default) or anywhere in its cycle",
+    )
     e.set_defaults(func=_expert)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
 
@@ -114,6 +120,7 @@ def _expert(args: argparse.Namespace) -> int:
         *_VIDEO,
         "pose_hz",
         "push_m",
+        "crossing_arrival",
         camera_height_m="camera_height",
         clearance_m="clearance",
     )

@@ -24,6 +24,9 @@ from citywalker.sim.world import World
 CORNERS = ("sw", "se", "ne", "nw")  # counter-clockwise around a block
 ROUTE_KINDS = ("forward", "left", "right", "crossing", "crowd", "detour")  # what a route asks of the walker
 RED_ARRIVAL_S = (1.0, 8.0)  # a crossing route's walker reaches the curb this far into a red phase (uniform, s)
+CROSSING_ARRIVALS = ("red", "any")
+"""when a crossing route's walker reaches the curb: timed into red (a test of waiting), or anywhere in the cycle
+(training runs that also show the curb at green, where a walker walks on: what makes a learned stop read the lamp)"""
 APPROACH_S = (15.0, 60.0)  # range of a crossing route's approach to its crossing (metres)
 Node = tuple[int, int, str]
 
@@ -222,16 +225,23 @@ class RoutePlanner:
         return nodes
 
     # ------------------------------------------------------------------ scenario routes
-    def scenario(self, name: str, rng: np.random.Generator, walk_speed: float = 1.0) -> Path:
+    def scenario(
+        self, name: str, rng: np.random.Generator, walk_speed: float = 1.0, crossing_arrival: str = "red"
+    ) -> Path:
         """A 50–100 m route of the named scenario, drawn with `rng` (see module docstring); `walk_speed` (m/s)
-        is the speed a crossing route is timed for."""
+        is the speed a crossing route is timed for, `crossing_arrival` (`CROSSING_ARRIVALS`) when in the light's
+        cycle its walker reaches the curb."""
+        if crossing_arrival not in CROSSING_ARRIVALS:
+            raise ValueError(
+                f"crossing_arrival must be one of {', '.join(CROSSING_ARRIVALS)}, got {crossing_arrival!r}"
+            )
         if name not in ROUTE_KINDS:
             raise ValueError(f"unknown scenario {name!r}; choose from {', '.join(ROUTE_KINDS)}")
         if not walk_speed > 0:
             raise ValueError(f"walk_speed must be positive m/s, got {walk_speed}")
         draw = getattr(self, f"_{name}")
         for _ in range(200):
-            path = self._crossing(rng, walk_speed) if name == "crossing" else draw(rng)
+            path = self._crossing(rng, walk_speed, crossing_arrival) if name == "crossing" else draw(rng)
             if path is not None and 50.0 <= path.length <= 100.0 + 1e-6:
                 return path
         raise ConfigError(f"could not draw a {name!r} route in this city (blocks too small?)")
@@ -311,9 +321,10 @@ class RoutePlanner:
     def _right(self, rng: np.random.Generator) -> Path | None:
         return self._turn(rng, left=False)
 
-    def _crossing(self, rng: np.random.Generator, walk_speed: float = 1.0) -> Path | None:
+    def _crossing(self, rng: np.random.Generator, walk_speed: float = 1.0, arrival: str = "red") -> Path | None:
         """Along a block side, over the crossing at its end and on along the next side; the start is placed so
-        that a walker at `walk_speed` from t = 0 reaches the curb `RED_ARRIVAL_S` into a red phase."""
+        that a walker at `walk_speed` from t = 0 reaches the curb `RED_ARRIVAL_S` into a red phase (`arrival`
+        "red"), or at a uniformly drawn point of the light's cycle ("any")."""
         a, b = self._side(rng)
         pa, pb = self.node_xy(a), self.node_xy(b)
         u = (pb - pa) / np.linalg.norm(pb - pa)
@@ -327,7 +338,8 @@ class RoutePlanner:
             return None
         pm, pn = self.node_xy(m), self.node_xy(nxt[0])
         lights, cr = self.world.lights, self.world.crossings[ci]
-        arrive = lights.red_start(*cr.intersection, cr.walk_axis) + float(rng.uniform(*RED_ARRIVAL_S))
+        into = RED_ARRIVAL_S if arrival == "red" else (0.0, lights.cycle_s)
+        arrive = lights.red_start(*cr.intersection, cr.walk_axis) + float(rng.uniform(*into))
         # approach lengths whose curb (half a sidewalk past the node) is reached at `arrive` + n cycles
         options = [(arrive + n * lights.cycle_s) * walk_speed - self.half for n in range(8)]
         l1 = next((x for x in options if APPROACH_S[0] <= x <= APPROACH_S[1]), None)

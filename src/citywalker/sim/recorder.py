@@ -41,7 +41,7 @@ from citywalker.sim.crowd import Crowd, lerp_instances
 from citywalker.sim.drivers import CarDriver, HeadRig, PathFollower
 from citywalker.sim.gps import GpsModel, gps_csv
 from citywalker.sim.pipeline import VideoSpec, View, record_video, record_views
-from citywalker.sim.planner import ROUTE_KINDS, Path, RoutePlanner
+from citywalker.sim.planner import CROSSING_ARRIVALS, ROUTE_KINDS, Path, RoutePlanner
 from citywalker.sim.renderer import Renderer
 from citywalker.sim.textures import load as load_textures
 from citywalker.sim.video_out import open_video
@@ -366,6 +366,9 @@ class ExpertJob(VideoJob):
     """mean seconds between pushes off the path (`PathFollower`, DART-style noise injection); 0 = off"""
     push_m: float = 1.2
     """largest sideways push, metres"""
+    crossing_arrival: str = "red"
+    """when a crossing route reaches its light (`citywalker.sim.planner.CROSSING_ARRIVALS`): `red` (timed into a red
+    phase) or `any` (anywhere in the cycle)"""
     clearance_m: float = 0.5
     """metres the expert keeps from static obstacles (a construction zone); a policy learns a little less than
     the expert's swerve, so a swerve that only just clears teaches one that does not (docs/demo.md)"""
@@ -374,6 +377,8 @@ class ExpertJob(VideoJob):
         bad = [s for s in self.scenarios if s not in ROUTE_KINDS]
         if bad or not self.scenarios:
             raise ConfigError(f"unknown scenario(s) {bad}; choose from {', '.join(ROUTE_KINDS)}")
+        if self.crossing_arrival not in CROSSING_ARRIVALS:
+            raise ConfigError(f"crossing_arrival must be one of {', '.join(CROSSING_ARRIVALS)}")
         if min(self.push_every_s, self.push_m, self.clearance_m) < 0:
             raise ConfigError("push_every_s, push_m and clearance_m must be ≥ 0")
         ratio = self.fps / self.pose_hz
@@ -425,7 +430,7 @@ def _record_expert_clip(
     rng = np.random.default_rng(np.random.SeedSequence([job.seed, index, 0xE4]))
     world, crowd = scene.world, scene.crowd
     scenario = job.scenarios[index % len(job.scenarios)]
-    path = scene.planner.scenario(scenario, rng, walk_speed=job.speed_mps)
+    path = scene.planner.scenario(scenario, rng, walk_speed=job.speed_mps, crossing_arrival=job.crossing_arrival)
     crowd.reset()
     n_peds = int(rng.integers(job.pedestrians[0], job.pedestrians[1] + 1))
     crowd.spawn(rng, n_peds)
