@@ -137,10 +137,8 @@ class EfficientNetLite0(FrameEncoder):
             pooled = [maps[HEAD].mean(dim=(2, 3))]
         else:
             pooled = [grid_pool(maps[i], grid) for i, grid in self.taps]
-        if self.colours:  # the input back in RGB [0, 1]
-            pooled.append(
-                signal_colours(x * torch.tensor(LITE_STD).view(1, 3, 1, 1) + torch.tensor(LITE_MEAN).view(1, 3, 1, 1))
-            )
+        if self.colours:
+            pooled.append(signal_colours(pp.denormalize(x, LITE_MEAN, LITE_STD)))
         return torch.cat(pooled, dim=1)  # (B, Σ channels · cells)
 
     def describe(self) -> dict[str, Any]:

@@ -66,10 +66,17 @@ def resize(frames: torch.Tensor, size: tuple[int, int] | None, antialias: bool =
     return F.interpolate(frames, size=tuple(size), mode="bilinear", align_corners=False, antialias=shrink)
 
 
+def _channels(v: tuple[float, ...], like: torch.Tensor) -> torch.Tensor:
+    return torch.tensor(v, dtype=like.dtype, device=like.device).view(1, 3, 1, 1)
+
+
 def normalize(frames: torch.Tensor, mean: tuple[float, ...], std: tuple[float, ...]) -> torch.Tensor:
-    m = torch.tensor(mean, dtype=frames.dtype, device=frames.device).view(1, 3, 1, 1)
-    s = torch.tensor(std, dtype=frames.dtype, device=frames.device).view(1, 3, 1, 1)
-    return (frames - m) / s
+    return (frames - _channels(mean, frames)) / _channels(std, frames)
+
+
+def denormalize(x: torch.Tensor, mean: tuple[float, ...], std: tuple[float, ...]) -> torch.Tensor:
+    """The inverse of `normalize`: a network input back in RGB [0, 1]."""
+    return x * _channels(std, x) + _channels(mean, x)
 
 
 def as_pair(v: tuple[int, int] | list[int] | None) -> tuple[int, int] | None:
