@@ -53,6 +53,8 @@ def test_a_stop_head_adds_one_output_and_nothing_else(stop_input):
     with_stop.eval()
     extra = set(with_stop.state_dict()) - set(plain.state_dict())
     assert all(k.startswith("stop_predictor.") for k in extra) and extra
+    if stop_input == "hidden":  # one Linear on the hidden state, as before
+        assert extra == {"stop_predictor.weight", "stop_predictor.bias"}
     assert plain(torch.randn(1, 5, 32), torch.randn(1, 6, 2)).stop_logits is None
     with_stop.load_state_dict(plain.state_dict(), strict=False)
     obs, coords = torch.randn(3, 5, 32), torch.randn(3, 6, 2)
