@@ -11,6 +11,21 @@ def test_every_command_has_help_with_example():
         assert p.epilog and "example:" in p.epilog, f"`citywalker {name} --help` lacks an example"
 
 
+def test_every_help_page_formats():
+    """`citywalker --help` and every sub-command's, nested ones included (a stray "%" once broke the first)."""
+
+    def pages(parser):
+        yield parser
+        for action in parser._actions:
+            if isinstance(action.choices, dict):
+                for child in action.choices.values():
+                    yield from pages(child)
+
+    for page in pages(build_parser()):
+        assert page.format_help().startswith("usage:")
+    assert "(95 % CIs)" in build_parser().format_help()
+
+
 def test_module_entry_point():
     out = subprocess.run([sys.executable, "-m", "citywalker", "--version"], capture_output=True, text=True)
     assert out.returncode == 0 and "citywalker" in out.stdout

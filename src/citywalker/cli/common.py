@@ -9,10 +9,13 @@ from typing import Any
 
 
 def add_command(sub, name: str, help: str, example: str, description: str | None = None) -> argparse.ArgumentParser:
-    """Add a sub-command whose --help ends with a usage example."""
+    """Add a sub-command whose --help ends with a usage example.
+
+    The one-line `help` is shown in the parent's --help, where argparse %-formats it: a literal "%" is escaped.
+    """
     return sub.add_parser(
         name,
-        help=help,
+        help=help.replace("%", "%%"),
         description=description or help,
         epilog=f"example:\n  {example}",
         formatter_class=argparse.RawDescriptionHelpFormatter,
