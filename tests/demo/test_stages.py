@@ -172,10 +172,11 @@ def test_printed_commands_redo_exactly_what_the_demo_runs(tmp_path: Path):
     parser = build_parser()
     walks = parser.parse_args(record.record_commands(ctx)[0][1:])
     _same_as_cli(record.walk_job(ctx), walks)
-    for i, test in ((1, False), (2, True)):
+    assert record.expert_recordings(ctx) == ("tune", "test", "stop")
+    for i, which in enumerate(record.expert_recordings(ctx), 1):
         expert = parser.parse_args(record.record_commands(ctx)[i][1:])
         _same_as_cli(
-            record.expert_job(ctx, test),
+            record.expert_job(ctx, which),
             expert,
             {
                 "camera_height_m": "camera_height",
@@ -188,6 +189,41 @@ def test_printed_commands_redo_exactly_what_the_demo_runs(tmp_path: Path):
     cl = parser.parse_args(closed_loop.closed_loop_commands(ctx)[0][1:])
     cfg = closed_loop.closed_loop_config(ctx)
     assert isinstance(cfg, ClosedLoopConfig) and config_from_args(cl) == cfg
+
+
+def test_the_stop_head_fine_tunes_on_crossing_runs_that_meet_their_lights_anywhere_in_the_cycle(tmp_path: Path):
+    """With the stop head on, a third recording (crossings and detours, `--crossing-arrival any`, train split) is
+    recorded, encoded and read by fine-tuning beside the other runs; without it, none of that."""
+    import dataclasses
+
+    from citywalker.demo import features, record
+    from citywalker.demo.train import finetune_file
+
+    lay = Layout(tmp_path / "demo-output")
+    ctx = Context(make_plan("small"), lay)
+    job = record.expert_job(ctx, "stop")
+    e = ctx.plan.expert
+    assert (job.out, job.scenarios, job.crossing_arrival, job.splits, job.seed) == (
+        lay.expert_stop,
+        e.stop_scenarios,
+        "any",
+        f"train={e.stop_clips}",
+        e.stop_seed,
+    )
+    assert "crossing" in e.stop_scenarios and "detour" in e.stop_scenarios
+    assert {record.expert_job(ctx, w).crossing_arrival for w in ("tune", "test")} == {"red"}
+    assert len({record.expert_job(ctx, w).seed for w in record.EXPERT_RECORDINGS}) == 3  # three sets of cities
+    fine = finetune_file(ctx)
+    assert fine["data"]["datasets"] == [str(lay.expert), str(lay.expert_stop)] and fine["model"]["stop_head"]
+    assert fine["data"]["samples"]["stop_labels"] and fine["loss"]["stop"] > 0
+    assert lay.expert_stop in features.roots(ctx)
+
+    plan = make_plan("small")
+    plan.train = dataclasses.replace(plan.train, stop_head=False)
+    off = Context(plan, lay)
+    assert record.expert_recordings(off) == ("tune", "test") and lay.expert_stop not in features.roots(off)
+    assert finetune_file(off)["data"]["datasets"] == [str(lay.expert)] and "model" not in finetune_file(off)
+    assert not any("crossing-arrival" in " ".join(c) for c in record.record_commands(off))
 
 
 def test_only_fine_tuning_gets_route_targets_target_noise_and_its_own_rotation(tmp_path: Path):

@@ -20,7 +20,7 @@ def register(sub) -> None:
             "pre-trains (zero-shot) and fine-tunes the policy, evaluates it offline and in closed loop against the "
             "floors, and writes OUT/report.md. Every stage keeps its output under OUT and prints the stand-alone "
             "command that redoes it; a re-run skips complete stages. Scales: tiny (CI, ~3 min), small (default, "
-            "~25 min on 2 CPU cores), medium, large (GPU)."
+            "~55 min on 2 CPU cores), medium, large (GPU)."
         ),
     )
     p.add_argument("--scale", choices=("tiny", "small", "medium", "large"), default="small", help="size of the run")

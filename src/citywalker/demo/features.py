@@ -1,5 +1,5 @@
 """Stage 3: the feature cache of the frozen encoder (efficientnet-lite0-mid by default), for the label-rate web
-dataset and the two expert datasets.
+dataset and the expert datasets.
 
 Only the frames that samples use are encoded: the web videos' VO poses were thinned to the label rate first and
 the expert runs are recorded at it, so every cached row is one a sample reads. Clips are shared out over
@@ -35,7 +35,8 @@ def chunks(sizes: dict[str, int], n: int) -> list[list[str]]:
 
 
 def roots(ctx: Context) -> tuple[Path, ...]:
-    return ctx.layout.web_labels, ctx.layout.expert, ctx.layout.expert_test
+    lay = ctx.layout
+    return (lay.web_labels, lay.expert, lay.expert_test) + ((lay.expert_stop,) if ctx.plan.stop_runs else ())
 
 
 def cache_all(ctx: Context) -> dict[str, Any]:

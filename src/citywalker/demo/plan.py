@@ -84,6 +84,13 @@ class ExpertPlan:
             them the data has no example of getting back onto it. Never in the test runs.
         clearance_m: the expert's gap to static obstacles (`ExpertJob`): the policy learns a little less than the
             expert's swerve, so the expert must leave it a margin round a construction zone.
+        stop_clips / stop_seed / stop_scenarios: a third recording (`<out>/expert-stop/`, train split) that
+            fine-tuning reads when `TrainPlan.stop_head` is on, its route kinds cycled, its crossings reaching their
+            light anywhere in its cycle (`citywalker sim record-expert --crossing-arrival any`): the other runs'
+            crossings are timed to meet red, so a curb in view predicts "stand" there and the stop head learns the
+            curb, not the lamp; these arrive at green too and walk on. The detours among them walk past the red
+            stripes of construction barriers, where a head reading lit colours otherwise stood for good, and keep
+            the swerve round them as large a share of fine-tuning as in the first recording.
         The measurements behind these choices: docs/demo.md, "Measured".
     """
 
@@ -115,6 +122,9 @@ class ExpertPlan:
     push_every_s: float = 10.0
     push_m: float = 1.2
     clearance_m: float = 0.8
+    stop_clips: int = 144
+    stop_seed: int = 3
+    stop_scenarios: tuple[str, ...] = ("crossing", "crossing", "detour")
 
 
 @dataclass
@@ -139,10 +149,12 @@ class TrainPlan:
             path (`SampleConfig`): the closed-loop robot heads for route waypoints, and only such samples show a
             swerve round a construction zone while the target stays on the route line.
         encoder: the frozen image encoder. `efficientnet-lite0-mid` (block 10 on a 3 × 6 grid) keeps where on
-            the walk the camera stands (mid-level edges: curb, walls), which a globally pooled last layer loses.
+            the walk the camera stands (mid-level edges: curb, walls), which a globally pooled last layer loses;
+            `-colours` adds where lit red, amber and green are in the frame, which those features hardly hold.
         stop_head: fine-tuning adds the learned stop head (`ModelConfig.stop_head`), trained on the expert runs'
-            stop labels (standing at a red light, from their annotations) with weight `stop_loss`, its rare
-            positives weighted `stop_pos_weight`; the runtime stands while it says so.
+            stop labels (standing at a red light, from their annotations) and on the `ExpertPlan.stop_clips`
+            runs, with weight `stop_loss`, its rare positives weighted `stop_pos_weight`; the runtime stands while
+            it says so.
         The measurements behind each choice: docs/demo.md, "Measured".
     """
 
@@ -162,8 +174,8 @@ class TrainPlan:
     finetune_heading_aug_max_steps: int | None = 10
     finetune_target_noise_std: float = 1.0
     route_target_prob: float = 1.0
-    encoder: str = "efficientnet-lite0-mid"
-    stop_head: bool = False
+    encoder: str = "efficientnet-lite0-mid-colours"
+    stop_head: bool = True
     stop_loss: float = 1.0
     stop_pos_weight: float = 5.0
 
@@ -250,6 +262,11 @@ class DemoPlan:
     """torch threads of the demo's own process (training, evaluation; 0 = torch's default). The CPU scales use
     one: this model's small operations ran 8× slower with two threads on a busy 2-core machine."""
 
+    @property
+    def stop_runs(self) -> bool:
+        """Whether the run records the `ExpertPlan.stop_clips` crossing runs (only the stop head reads them)."""
+        return self.train.stop_head and self.expert.stop_clips > 0
+
     def validate(self) -> None:
         if self.video.hours <= 0:
             raise ConfigError("video.hours must be > 0")
@@ -267,14 +284,14 @@ class DemoPlan:
 
 
 def preset(scale: str) -> DemoPlan:
-    """The plan of a named scale: tiny (CI, ≤ 3 min), small (default, ~25 min on 2 CPU cores), medium, large (GPU)."""
+    """The plan of a named scale: tiny (CI, ≤ 3 min), small (default, ~55 min on 2 CPU cores), medium, large (GPU)."""
     if scale not in SCALES:
         raise ConfigError(f"unknown scale {scale!r}; choose from {', '.join(SCALES)}")
     if scale == "tiny":
         return DemoPlan(
             scale=scale,
             video=VideoPlan(hours=2.0 / 60, driving_fraction=0.34, clip_minutes=0.67),
-            expert=ExpertPlan(train_clips=4, val_clips=0, test_clips=2),
+            expert=ExpertPlan(train_clips=4, val_clips=0, test_clips=2, stop_clips=1),
             train=TrainPlan(width=64, depth=2, heads=4, ff_dim=128, pretrain_epochs=3, finetune_epochs=3),
             closed_loop=ClosedLoopPlan(scenarios=("forward", "left", "right"), episodes=1, gps_sigma_m=(0.0, 2.5)),
             baselines=BaselinePlan(
@@ -301,7 +318,7 @@ def preset(scale: str) -> DemoPlan:
     return DemoPlan(
         scale=scale,
         video=VideoPlan(hours=10.0, clip_minutes=10.0, width=640, height=360, fps=30),
-        expert=ExpertPlan(train_clips=240, val_clips=20, test_clips=80, fps=15),
+        expert=ExpertPlan(train_clips=240, val_clips=20, test_clips=80, fps=15, stop_clips=576),
         train=TrainPlan(
             width=768,
             depth=16,
@@ -375,6 +392,11 @@ class Layout:
     def expert(self) -> Path:
         """The fine-tuning runs (train and val splits)."""
         return self.root / "expert"
+
+    @property
+    def expert_stop(self) -> Path:
+        """The crossing runs that meet their lights anywhere in the cycle (fine-tuning of the stop head)."""
+        return self.root / "expert-stop"
 
     @property
     def expert_test(self) -> Path:

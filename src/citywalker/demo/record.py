@@ -1,13 +1,14 @@
 """Stage 1: synthetic "web" videos of walkers and cars, and expert robot runs with scenario flags.
 
-The recordings are independent, so they run side by side in `plan.workers` processes: the two expert jobs (each
+The recordings are independent, so they run side by side in `plan.workers` processes: the expert jobs (each
 one dataset with one writer, one process) and the web videos, one per process.
 
 - The web videos (`<out>/walks/`) are ordinary H.264 files with an intrinsics sidecar; their ground truth
   (`gt/`, `annotations/`) sits beside them and is read only to score the labels, never to train.
-- The expert runs (`<out>/expert/` for fine-tuning, `<out>/expert-test/` held out; datasets of kind `expert`)
-  carry ground-truth poses at the label rate, GPS fixes and per-row annotations; the test runs get their evaluation
-  samples drawn once and their critical-scenario flags from the simulator's annotations.
+- The expert runs (`<out>/expert/` for fine-tuning, `<out>/expert-test/` held out, and with the stop head
+  `<out>/expert-stop/` for fine-tuning too; datasets of kind `expert`) carry ground-truth poses at the label rate,
+  GPS fixes and per-row annotations; the test runs get their evaluation samples drawn once and their
+  critical-scenario flags from the simulator's annotations.
 """
 
 from __future__ import annotations
@@ -41,30 +42,45 @@ def walk_job(ctx: Context):
     return WalkJob(**walk_fields(ctx))
 
 
-def expert_splits(ctx: Context, test: bool) -> tuple[int, str]:
-    """(clips, `--splits`) of the fine-tuning or of the test recording."""
+EXPERT_RECORDINGS = ("tune", "test", "stop")
+"""The expert recordings: fine-tuning runs (train, val), held-out test runs, the stop head's own runs."""
+
+
+def expert_recordings(ctx: Context) -> tuple[str, ...]:
+    return EXPERT_RECORDINGS if ctx.plan.stop_runs else EXPERT_RECORDINGS[:2]
+
+
+def expert_splits(ctx: Context, which: str) -> tuple[int, str]:
+    """(clips, `--splits`) of one expert recording."""
     e = ctx.plan.expert
-    if test:
+    if which == "test":
         return e.test_clips, f"test={e.test_clips}"
+    if which == "stop":
+        return e.stop_clips, f"train={e.stop_clips}"
     counts = (("train", e.train_clips), ("val", e.val_clips))
     return e.train_clips + e.val_clips, ",".join(f"{n}={c}" for n, c in counts if c)
 
 
-def expert_job(ctx: Context, test: bool = False):
+def expert_job(ctx: Context, which: str = "tune"):
+    """The `ExpertJob` of one of `EXPERT_RECORDINGS`: the test runs cycle through every route kind once, unpushed;
+    the stop runs' crossings reach their lights anywhere in the cycle."""
     from citywalker.sim.planner import ROUTE_KINDS
     from citywalker.sim.recorder import ExpertJob
 
     e = ctx.plan.expert
-    clips, splits = expert_splits(ctx, test)
+    clips, splits = expert_splits(ctx, which)
+    out = {"tune": ctx.layout.expert, "test": ctx.layout.expert_test, "stop": ctx.layout.expert_stop}[which]
+    scenarios = {"tune": tuple(e.train_scenarios), "test": ROUTE_KINDS, "stop": tuple(e.stop_scenarios)}[which]
     return ExpertJob(
-        out=ctx.layout.expert_test if test else ctx.layout.expert,
+        out=out,
         clips=clips,
-        seed=e.test_seed if test else e.seed,
+        seed={"tune": e.seed, "test": e.test_seed, "stop": e.stop_seed}[which],
         splits=splits,
-        scenarios=ROUTE_KINDS if test else tuple(e.train_scenarios),
-        push_every_s=0.0 if test else e.push_every_s,
+        scenarios=scenarios,
+        push_every_s=0.0 if which == "test" else e.push_every_s,
         push_m=e.push_m,
         clearance_m=e.clearance_m,
+        crossing_arrival="any" if which == "stop" else "red",
         width=e.width,
         height=e.height,
         fps=e.fps,
@@ -117,13 +133,13 @@ def record(ctx: Context) -> dict[str, Any]:
     walks = walk_job(ctx)
     specs = walks.videos()
     todo = [s for s in specs if not _walk_done(walks.out, s["stem"], walks.hide_intrinsics)]
-    experts = [expert_job(ctx), expert_job(ctx, test=True)]
+    experts = [expert_job(ctx, which) for which in expert_recordings(ctx)]
     items: list[tuple[str, Any]] = [("expert", e) for e in experts] + [("walk", (walks, s)) for s in todo]
     # the bar counts frames: a video's are known, an expert run's estimated from the routes' mean length (~75 m)
     work = [e.clips * EXPERT_ROUTE_M / e.speed_mps * e.fps for e in experts]
     work += [s["duration_s"] * walks.fps for s in todo]
     results = map_items(_record_item, items, ctx.plan.workers, "record", "frame", ctx.progress, work)
-    expert = _test_set(ctx, results[0]["failed"] + results[1]["failed"])
+    expert = _test_set(ctx, sum(r["failed"] for r in results[: len(experts)]))
     kinds = [s["kind"] for s in specs]
     minutes = sum(s["duration_s"] for s in specs) / 60
     return {
@@ -146,18 +162,22 @@ def _test_set(ctx: Context, failed: int) -> dict[str, Any]:
 
     tune, test = Dataset(ctx.layout.expert), Dataset(ctx.layout.expert_test)
     counts = {s: len(tune.records(split=s)) for s in ("train", "val")} | {"test": len(test.records(split="test"))}
+    if ctx.plan.stop_runs:
+        counts["stop"] = len(Dataset(ctx.layout.expert_stop).records(split="train"))
     if not counts["train"] or not counts["test"]:
         raise RuntimeError(f"the expert runs left {counts} ok clips; need train and test clips")
     write_eval_set(test, "test", seed=0, config=eval_sample_config(ctx))
     es = label_dataset(test.root, "test", detector="annotations", progress=False)
     sh = {k: round(v, 1) for k, v in shares(es.flags).items()}
+    roots = [tune.root, test.root] + ([ctx.layout.expert_stop] if ctx.plan.stop_runs else [])
+    kinds = ", ".join(f"{k} {v:.0f} %" for k, v in sh.items())
     return {
         "expert_failed": failed,
         "ok_clips": counts,
         "test_samples": len(es),
         "test_shares_pct": sh,
-        "line": f"{sum(counts.values())} expert runs {counts} ({failed} did not reach the goal) → {tune.root}, "
-        f"{test.root}; test set {len(es)} samples ({', '.join(f'{k} {v:.0f} %' for k, v in sh.items())})",
+        "line": f"{sum(counts.values())} expert runs {counts} ({failed} did not reach the goal) → "
+        f"{', '.join(map(str, roots))}; test set {len(es)} samples ({kinds})",
     }
 
 
@@ -165,8 +185,8 @@ def record_commands(ctx: Context) -> list[list[str]]:
     e = ctx.plan.expert
     walks = argv("citywalker sim record-walks", **walk_fields(ctx))
     experts = []
-    for test in (False, True):
-        job = expert_job(ctx, test)
+    for which in expert_recordings(ctx):
+        job = expert_job(ctx, which)
         experts.append(
             argv(
                 "citywalker sim record-expert",
@@ -182,6 +202,7 @@ def record_commands(ctx: Context) -> list[list[str]]:
                 push_every=job.push_every_s or None,
                 push_m=job.push_m,
                 clearance=job.clearance_m,
+                crossing_arrival=None if job.crossing_arrival == "red" else job.crossing_arrival,
             )
         )
     test_root = ctx.layout.expert_test

@@ -65,8 +65,9 @@ def finetune_file(ctx: Context) -> dict[str, Any]:
     from citywalker.training.module import OptimConfig
 
     t = ctx.plan.train
+    stop_runs = [str(ctx.layout.expert_stop)] if ctx.plan.stop_runs else []
     data = DataConfig(
-        datasets=[str(ctx.layout.expert)],
+        datasets=[str(ctx.layout.expert), *stop_runs],
         features=t.encoder,
         batch_size=t.batch_size,
         samples=train_sample_config(ctx, expert=True),
