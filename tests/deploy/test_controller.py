@@ -86,3 +86,16 @@ def test_bad_waypoints_are_refused():
         Controller().track(np.zeros((5, 3)), dt=1.0)
     with pytest.raises(ValueError, match="max_v"):
         ControllerConfig(max_v=0.0)
+
+
+def test_face_turns_on_the_spot_towards_the_target_and_stops_on_stale_inputs():
+    c = Controller()
+    tol = c.config.face_tolerance
+    right = c.face(np.array([1.0, 1.0]), now=1.0, frame_time=0.9, position_time=0.9, status="stop_head")
+    assert right.v == 0.0 and right.omega == pytest.approx(-c.config.max_omega) and right.status == "stop_head"
+    left = c.face(np.array([-0.5, 1.0]), now=1.0, frame_time=0.9, position_time=0.9, status="stop_head")
+    assert left.v == 0.0 and left.omega == pytest.approx(c.config.turn_gain * math.atan2(0.5, 1.0))
+    ahead = c.face(np.array([math.tan(tol * 0.9), 1.0]), now=1.0, frame_time=0.9, position_time=0.9, status="s")
+    assert ahead.is_stop and ahead.status == "s"
+    assert c.face(np.array([1.0, 0.0]), now=5.0, frame_time=0.9, position_time=4.9, status="s").status == "stale_frame"
+    assert c.face(np.array([1.0, 0.0]), now=5.0, frame_time=4.9, position_time=0.9, status="s").is_stop

@@ -156,3 +156,25 @@ def test_a_plan_that_stands_holds_the_robot_still_while_it_is_in_use():
     assert [round(s.t, 1) for s in stood] == [1.0, 1.2, 1.4, 1.6, 1.8]
     assert all(s.command.is_stop for s in stood) and robot.h == 0.0
     assert steps[-1].status == "ok" and robot.y > 1.5 and not tracker.done
+
+
+def test_a_robot_that_stands_turns_on_the_spot_to_face_its_target():
+    """Standing at an angle to its target (45° to the right), the robot turns in place until it faces it within
+    the controller's tolerance, and never moves forward while the plan stands."""
+    import dataclasses
+    import math
+
+    class Stands(StraightPlanner):
+        def plan(self, t, frame, pose, goal):
+            p = super().plan(t, frame, pose, goal)
+            return dataclasses.replace(p, waypoints=np.zeros_like(p.waypoints), stop_prob=0.9, stands=True)
+
+    robot = UnicycleRobot()
+    rt, _ = make(robot, [[5.0, 5.0], [10.0, 10.0]])
+    rt.planner = Stands(1.0)
+    steps = [rt.step() for _ in range(30)]
+    assert {s.status for s in steps} == {"stop_head"} and all(s.command.v == 0.0 for s in steps)
+    assert steps[0].command.omega < 0  # right turns are negative
+    heading = math.degrees(robot.h)
+    assert abs(heading - 45.0) <= math.degrees(rt.controller.config.face_tolerance) + 1e-6, heading
+    assert steps[-1].command.omega == 0.0 and math.hypot(robot.x, robot.y) < 1e-9

@@ -26,6 +26,7 @@ class ControllerConfig:
     lookahead: metres; the controller steers at the first waypoint at least this far away (else the last).
     turn_in_place: radians; above this heading error the robot stops and turns on the spot.
     turn_gain: rad/s of ω per radian of heading error when turning on the spot.
+    face_tolerance: radians; a robot standing (`face`) turns towards its target until within this of it.
     frame_timeout: seconds; a plan made from a frame older than this commands zero velocity.
     position_timeout: seconds; a position older than this commands zero velocity (phone GPS gives 1 fix/s and
         drops some, so this is longer than `frame_timeout`).
@@ -36,6 +37,7 @@ class ControllerConfig:
     lookahead: float = 1.0
     turn_in_place: float = math.radians(60.0)
     turn_gain: float = 1.5
+    face_tolerance: float = math.radians(10.0)
     frame_timeout: float = 1.0
     position_timeout: float = 3.0
 
@@ -43,8 +45,10 @@ class ControllerConfig:
         for name in ("max_v", "max_omega", "turn_gain", "frame_timeout", "position_timeout"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"ControllerConfig.{name} must be positive, got {getattr(self, name)}")
-        if self.lookahead < 0 or not (0 < self.turn_in_place <= math.pi):
-            raise ValueError("ControllerConfig: lookahead must be ≥ 0 and turn_in_place in (0, π]")
+        if self.lookahead < 0 or not (0 < self.turn_in_place <= math.pi) or not (0 <= self.face_tolerance <= math.pi):
+            raise ValueError(
+                "ControllerConfig: lookahead must be ≥ 0, turn_in_place in (0, π], face_tolerance in [0, π]"
+            )
 
 
 @dataclass(frozen=True)
@@ -100,6 +104,21 @@ class Controller:
             scale = c.max_omega / abs(omega)
             v, omega = v * scale, omega * scale
         return Command(float(v), float(omega), "ok", target)
+
+    def face(self, target: np.ndarray, now: float, frame_time: float, position_time: float, status: str) -> Command:
+        """Stand, turning on the spot towards `target` (agent-frame metres) until it lies within `face_tolerance`
+        ahead: a robot waiting at a curb faces the crossing, where its signal is, as the walkers it learnt from
+        do. Zero on stale inputs, as `command`."""
+        if now - frame_time > self.config.frame_timeout:
+            return Command(0.0, 0.0, "stale_frame")
+        if now - position_time > self.config.position_timeout:
+            return Command(0.0, 0.0, "stale_position")
+        x, y = (float(v) for v in target)
+        alpha = math.atan2(x, y)  # from forward, positive to the right
+        if math.hypot(x, y) < 1e-6 or abs(alpha) <= self.config.face_tolerance:
+            return Command(0.0, 0.0, status)
+        c = self.config
+        return Command(0.0, -math.copysign(min(c.max_omega, c.turn_gain * abs(alpha)), alpha), status, (x, y))
 
     def command(
         self,

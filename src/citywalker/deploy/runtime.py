@@ -8,8 +8,10 @@ loop carries plans over instead of re-planning on the same frame. Bad or stale i
 robot is stopped and the step says why. A `guard` (`citywalker.deploy.safety.RedLightStop`) may hold the robot
 whatever the plan says (status `red_light`). While it holds, nothing is planned; on release a planner with a
 `resume_after_hold(t, pose_t)` method (the `Navigator`) is told, so that the hold does not enter its history.
-A plan that `stands` (a policy's learned stop head) holds the robot still (status `stop_head`) while it is in use;
-the planner goes on planning, so that its stop head sees the light change.
+A plan that `stands` (a policy's learned stop head) holds the robot where it is (status `stop_head`) while it is in
+use, turning it on the spot to face its target (`Controller.face`: a robot that stopped at an angle to the crossing
+would keep its signal at the edge of the frame); the planner goes on planning, so that its stop head sees the light
+change.
 """
 
 from __future__ import annotations
@@ -107,8 +109,10 @@ class Runtime:
         if self.tracker.index != before:
             self._replan = True  # the plan aimed at the old sub-goal (still close by): re-plan next step
         if status is None and self.plan is not None and self.plan.stands and not self.tracker.done:
-            status = stop = "stop_head"
-        if status is not None:
+            target = to_agent_frame(self.tracker.target(pose.xy), pose.xy, pose.heading)
+            command = self.controller.face(target, reading.t, self.plan.t, pose.t, "stop_head")
+            status = command.status
+        elif status is not None:
             command = Command(0.0, 0.0, stop)
         else:
             waypoints = None if self.plan is None else carried_waypoints(self.plan, pose)
