@@ -90,7 +90,8 @@ class ExpertPlan:
             crossings are timed to meet red, so a curb in view predicts "stand" there and the stop head learns the
             curb, not the lamp; these arrive at green too and walk on. The detours among them walk past the red
             stripes of construction barriers, where a head reading lit colours otherwise stood for good, and keep
-            the swerve round them as large a share of fine-tuning as in the first recording.
+            the swerve round them a large share of fine-tuning (38 % of the small scale's runs, 50 % in the first
+            recording alone; with crossings only 20 %, and the policy got round 1 of 6 construction zones).
         The measurements behind these choices: docs/demo.md, "Measured".
     """
 
@@ -264,7 +265,7 @@ class DemoPlan:
 
     @property
     def stop_runs(self) -> bool:
-        """Whether the run records the `ExpertPlan.stop_clips` crossing runs (only the stop head reads them)."""
+        """Whether the run records the `ExpertPlan.stop_clips` runs (only fine-tuning with the stop head reads them)."""
         return self.train.stop_head and self.expert.stop_clips > 0
 
     def validate(self) -> None:
