@@ -96,8 +96,7 @@ class Controller:
             return Command(0.0, 0.0, "ok", target)
         alpha = math.atan2(x, y)  # from forward, positive to the right
         if abs(alpha) > c.turn_in_place:
-            omega = -math.copysign(min(c.max_omega, c.turn_gain * abs(alpha)), alpha)
-            return Command(0.0, omega, "ok", target)
+            return Command(0.0, self._spot_turn(alpha), "ok", target)
         v = min(c.max_v, d / ((k + 1) * dt)) * math.cos(alpha)
         omega = -2.0 * v * math.sin(alpha) / d  # pure pursuit: curvature 2 sin(α) / d, left positive
         if abs(omega) > c.max_omega:  # keep the curvature, slow down
@@ -109,16 +108,26 @@ class Controller:
         """Stand, turning on the spot towards `target` (agent-frame metres) until it lies within `face_tolerance`
         ahead: a robot waiting at a curb faces the crossing, where its signal is, as the walkers it learnt from
         do. Zero on stale inputs, as `command`."""
-        if now - frame_time > self.config.frame_timeout:
-            return Command(0.0, 0.0, "stale_frame")
-        if now - position_time > self.config.position_timeout:
-            return Command(0.0, 0.0, "stale_position")
+        stale = self._stale(now, frame_time, position_time)
+        if stale is not None:
+            return stale
         x, y = (float(v) for v in target)
         alpha = math.atan2(x, y)  # from forward, positive to the right
         if math.hypot(x, y) < 1e-6 or abs(alpha) <= self.config.face_tolerance:
             return Command(0.0, 0.0, status)
-        c = self.config
-        return Command(0.0, -math.copysign(min(c.max_omega, c.turn_gain * abs(alpha)), alpha), status, (x, y))
+        return Command(0.0, self._spot_turn(alpha), status, (x, y))
+
+    def _spot_turn(self, alpha: float) -> float:
+        """ω (left positive) that turns on the spot towards a heading error `alpha` (positive to the right)."""
+        return -math.copysign(min(self.config.max_omega, self.config.turn_gain * abs(alpha)), alpha)
+
+    def _stale(self, now: float, frame_time: float | None, position_time: float | None) -> Command | None:
+        """The watchdog: a stop when the frame or the position is older than its timeout (or missing), else None."""
+        if frame_time is None or now - frame_time > self.config.frame_timeout:
+            return Command(0.0, 0.0, "stale_frame")
+        if position_time is None or now - position_time > self.config.position_timeout:
+            return Command(0.0, 0.0, "stale_position")
+        return None
 
     def command(
         self,
@@ -135,10 +144,9 @@ class Controller:
         newest position measurement; `dt` the waypoints' spacing in seconds (`Plan.dt`)."""
         if arrived:
             return Command(0.0, 0.0, "arrived")
-        if frame_time is None or now - frame_time > self.config.frame_timeout:
-            return Command(0.0, 0.0, "stale_frame")
-        if position_time is None or now - position_time > self.config.position_timeout:
-            return Command(0.0, 0.0, "stale_position")
+        stale = self._stale(now, frame_time, position_time)
+        if stale is not None:
+            return stale
         if waypoints is None:
             return Command(0.0, 0.0, "no_plan")
         if dt is None:
