@@ -35,8 +35,9 @@ def chunks(sizes: dict[str, int], n: int) -> list[list[str]]:
 
 
 def roots(ctx: Context) -> tuple[Path, ...]:
-    lay = ctx.layout
-    return (lay.web_labels, lay.expert, lay.expert_test) + ((lay.expert_stop,) if ctx.plan.stop_runs else ())
+    from citywalker.demo.record import expert_roots
+
+    return (ctx.layout.web_labels, *expert_roots(ctx))
 
 
 def cache_all(ctx: Context) -> dict[str, Any]:

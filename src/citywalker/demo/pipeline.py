@@ -14,7 +14,7 @@ STAGES = [
         "record web videos and expert runs (test set with scenario flags)",
         record.record,
         record.record_commands,
-        lambda ctx: [ctx.layout.walks, *(record.expert_job(ctx, which).out for which in record.expert_recordings(ctx))],
+        lambda ctx: [ctx.layout.walks, *record.expert_roots(ctx)],
     ),
     Stage(
         "label",

@@ -13,6 +13,7 @@ one dataset with one writer, one process) and the web videos, one per process.
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 from citywalker.demo.parallel import map_items
@@ -50,6 +51,17 @@ def expert_recordings(ctx: Context) -> tuple[str, ...]:
     return EXPERT_RECORDINGS if ctx.plan.stop_runs else EXPERT_RECORDINGS[:2]
 
 
+def expert_root(ctx: Context, which: str) -> Path:
+    """The dataset folder of one of `EXPERT_RECORDINGS`."""
+    lay = ctx.layout
+    return {"tune": lay.expert, "test": lay.expert_test, "stop": lay.expert_stop}[which]
+
+
+def expert_roots(ctx: Context) -> list[Path]:
+    """The folders of the expert recordings this plan makes, in `EXPERT_RECORDINGS` order."""
+    return [expert_root(ctx, which) for which in expert_recordings(ctx)]
+
+
 def expert_splits(ctx: Context, which: str) -> tuple[int, str]:
     """(clips, `--splits`) of one expert recording."""
     e = ctx.plan.expert
@@ -69,10 +81,9 @@ def expert_job(ctx: Context, which: str = "tune"):
 
     e = ctx.plan.expert
     clips, splits = expert_splits(ctx, which)
-    out = {"tune": ctx.layout.expert, "test": ctx.layout.expert_test, "stop": ctx.layout.expert_stop}[which]
     scenarios = {"tune": tuple(e.train_scenarios), "test": ROUTE_KINDS, "stop": tuple(e.stop_scenarios)}[which]
     return ExpertJob(
-        out=out,
+        out=expert_root(ctx, which),
         clips=clips,
         seed={"tune": e.seed, "test": e.test_seed, "stop": e.stop_seed}[which],
         splits=splits,
@@ -169,7 +180,6 @@ def _test_set(ctx: Context, failed: int) -> dict[str, Any]:
     write_eval_set(test, "test", seed=0, config=eval_sample_config(ctx))
     es = label_dataset(test.root, "test", detector="annotations", progress=False)
     sh = {k: round(v, 1) for k, v in shares(es.flags).items()}
-    roots = [tune.root, test.root] + ([ctx.layout.expert_stop] if ctx.plan.stop_runs else [])
     kinds = ", ".join(f"{k} {v:.0f} %" for k, v in sh.items())
     return {
         "expert_failed": failed,
@@ -177,7 +187,7 @@ def _test_set(ctx: Context, failed: int) -> dict[str, Any]:
         "test_samples": len(es),
         "test_shares_pct": sh,
         "line": f"{sum(counts.values())} expert runs {counts} ({failed} did not reach the goal) → "
-        f"{', '.join(map(str, roots))}; test set {len(es)} samples ({kinds})",
+        f"{', '.join(map(str, expert_roots(ctx)))}; test set {len(es)} samples ({kinds})",
     }
 
 

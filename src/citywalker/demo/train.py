@@ -14,7 +14,7 @@ import yaml
 
 from citywalker.atomic import atomic_write_text
 from citywalker.config import save_config, to_dict
-from citywalker.demo.record import train_sample_config
+from citywalker.demo.record import expert_recordings, expert_root, train_sample_config
 from citywalker.demo.runner import Context, argv
 
 ZERO_SHOT = "zero-shot"
@@ -65,9 +65,8 @@ def finetune_file(ctx: Context) -> dict[str, Any]:
     from citywalker.training.module import OptimConfig
 
     t = ctx.plan.train
-    stop_runs = [str(ctx.layout.expert_stop)] if ctx.plan.stop_runs else []
     data = DataConfig(
-        datasets=[str(ctx.layout.expert), *stop_runs],
+        datasets=[str(expert_root(ctx, w)) for w in expert_recordings(ctx) if w != "test"],
         features=t.encoder,
         batch_size=t.batch_size,
         samples=train_sample_config(ctx, expert=True),
