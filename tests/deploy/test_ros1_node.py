@@ -266,7 +266,7 @@ def test_policy_node_drives_from_frames_and_fixes_and_stops_on_stale_inputs(ros,
     assert "Traceback" not in log, log[-3000:]
 
 
-def test_straight_planner_node_with_compressed_frames_closes_the_loop_towards_the_goal(ros, sim, tmp_path):
+def test_straight_node_with_compressed_frames_and_the_matched_position_closes_the_loop(ros, sim, tmp_path):
     r, ros_env = ros
     obs = _route_csv(sim, tmp_path / "route.csv", seed=2, scenario="forward")
     goal = sim.geo.to_local(*sim.route[-1])
@@ -275,7 +275,8 @@ def test_straight_planner_node_with_compressed_frames_closes_the_loop_towards_th
     names["gps"] = names.pop("fix")
     names["image"] = "/cam_robot/image/compressed"
     lines = "".join(f"  {k}: {v}\n" for k, v in names.items())
-    config.write_text(f"image_transport: compressed\ncontrol_hz: 5\ntopics:\n{lines}")
+    # the fused filter held to the route (the simulator's route is the walkable path)
+    config.write_text(f"image_transport: compressed\ncontrol_hz: 5\nposition_source: matched\ntopics:\n{lines}")
     player = Player(r, sim, "/cam_robot", compressed=True)
     node = _start_node(ros_env, tmp_path, tmp_path / "route.csv", ["--planner", "straight", "--config", str(config)])
     try:
@@ -289,3 +290,4 @@ def test_straight_planner_node_with_compressed_frames_closes_the_loop_towards_th
     finally:
         log = _stop(node, tmp_path)
     assert "Traceback" not in log, log[-3000:]
+    assert "matched position" in log, log[-3000:]

@@ -117,7 +117,9 @@ class Ros1RobotConfig(RobotConfig):
         image_transport: `raw` (`sensor_msgs/Image`) or `compressed` (`sensor_msgs/CompressedImage`).
         control_hz: control steps per second (each reads the inputs, may re-plan, publishes one `cmd_vel`).
         plan_hz: policy re-plans per second (0 = every control step).
-        position_source: `gps`, `odometry` or `fused`; `auto` = fused when an odometry topic is set, else gps.
+        position_source: `gps`, `odometry`, `fused` or `matched` (the fused filter held to the route, which
+            must then be the walkable path: docs/deployment.md); `auto` = fused when an odometry topic is set,
+            else gps.
         frame_id: the robot's frame, in which `path` is published.
         frame_timeout_s: the watchdog: a plan made from a frame older than this stops the robot.
         position_timeout_s: the watchdog: a position older than this stops the robot.
@@ -128,7 +130,7 @@ class Ros1RobotConfig(RobotConfig):
     image_transport: Literal["raw", "compressed"] = "raw"
     control_hz: float = 5.0
     plan_hz: float = 0.0
-    position_source: Literal["auto", "gps", "odometry", "fused"] = "auto"
+    position_source: Literal["auto", "gps", "odometry", "fused", "matched"] = "auto"
     frame_id: str = "base_link"
     frame_timeout_s: float = 1.0
     position_timeout_s: float = 3.0
@@ -140,7 +142,7 @@ class Ros1RobotConfig(RobotConfig):
             raise ConfigError("control_hz must be > 0 and plan_hz ≥ 0")
         if not (self.frame_timeout_s > 0 and self.position_timeout_s > 0):
             raise ConfigError("frame_timeout_s and position_timeout_s must be > 0")
-        if self.position_source in ("odometry", "fused") and not self.topics.odom:
+        if self.position_source in ("odometry", "fused", "matched") and not self.topics.odom:
             raise ConfigError(f"position_source {self.position_source!r} needs an odometry topic (topics.odom)")
 
     @property
@@ -307,7 +309,9 @@ def run_node(
         )
     )
     tracker = RouteTracker.for_route(route)
-    runtime = Runtime(robot, plan, build_estimator(cfg.estimator, route.geo), tracker, controller, cfg.plan_hz or None)
+    held = {"route": route.local} if cfg.estimator == "matched" else {}
+    estimator = build_estimator(cfg.estimator, route.geo, **held)
+    runtime = Runtime(robot, plan, estimator, tracker, controller, cfg.plan_hz or None)
     rate = ros.rospy.Rate(cfg.control_hz)
     steps, ended = 0, "shutdown"
     ros.rospy.loginfo(f"citywalker: {len(route)} waypoints, {cfg.estimator} position, {cfg.control_hz:g} Hz control")
