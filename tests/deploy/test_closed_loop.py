@@ -178,3 +178,27 @@ def test_the_stop_layer_holds_the_floor_at_red():
     assert r.outcome == "success" and r.red_light_encounters == 1 and r.red_light_violations == 0
     assert r.guard_stop_s > 5.0 and r.guard_false_stop_s <= cfg.red_light_stop.hold_s + 1.0 / sim.control_hz
     assert 0.0 < to_curb <= 4.5, f"stopped {to_curb:.1f} m before the crossing"
+
+
+def test_the_benchmark_holds_the_position_to_the_episode_route_by_default():
+    """Walking north along the route with exact odometry while every fix is 6 m east: the benchmark's default
+    estimator stays on the route (and still places the robot along it); the independent-fix filter follows the
+    fixes."""
+    from dataclasses import replace
+
+    from gps_fix import GEO, Fix
+
+    from citywalker.deploy.closed_loop import episode_estimator
+    from citywalker.deploy.fusion import Sensors
+    from citywalker.deploy.route import Route
+
+    route = Route(latlon=np.array(GEO.to_latlon(np.array([[0.0, 0.0], [0.0, 200.0]]))), geo=GEO)
+    cfg = ClosedLoopConfig()
+    matched, fused = episode_estimator(cfg, route), episode_estimator(replace(cfg, position_source="fused"), route)
+    for i in range(301):  # 1 m/s for 60 s, 5 Hz, a fix each second
+        t = i * 0.2
+        lat, lon = GEO.to_latlon(np.array([6.0, float(np.floor(t))]))
+        s = Sensors(t, Fix(float(np.floor(t)), float(lat), float(lon), 4.8), (0.0, t, 0.0), 0.0)
+        pm, pf = matched.update(s), fused.update(s)
+    assert abs(pm.east) < 0.5 and pm.north == pytest.approx(60.0, abs=1.0)
+    assert pf.east > 3.0

@@ -36,7 +36,7 @@ from citywalker.atomic import atomic_write_json, atomic_write_text
 from citywalker.config import ConfigError, to_dict
 from citywalker.deploy.closed_loop_report import headline_table, markdown_table, plot_episodes, summarise
 from citywalker.deploy.controller import Controller, ControllerConfig
-from citywalker.deploy.fusion import POSITION_SOURCES, build_estimator
+from citywalker.deploy.fusion import POSITION_SOURCES, Estimator, build_estimator
 from citywalker.deploy.navigator import PLANNERS, build_planner
 from citywalker.deploy.robot import SimRobot, SimRobotConfig
 from citywalker.deploy.route import Route, RouteTracker
@@ -58,6 +58,17 @@ def _closed_loop_robot() -> SimRobotConfig:
     return SimRobotConfig(sim=_closed_loop_sim())
 
 
+def episode_estimator(cfg: ClosedLoopConfig, route: Route) -> Estimator:
+    """The position estimator of one episode on `route`: `cfg.position_source`, started at the route's first
+    waypoint where the robot is placed (`cfg.start_known`), and held to the route when it is `matched`."""
+    kwargs: dict[str, Any] = {}
+    if cfg.start_known and cfg.position_source != "gps":
+        kwargs["start"] = tuple(route.local[0])
+    if cfg.position_source == "matched":
+        kwargs["route"] = route.local
+    return build_estimator(cfg.position_source, route.geo, **kwargs)
+
+
 def base_planner(name: str) -> str:
     """The registered planner of a run's planner name (`policy+stop` → `policy`)."""
     return name.removesuffix(STOP_SUFFIX)
@@ -72,8 +83,10 @@ class ClosedLoopConfig:
         …), each optionally with `+stop`: the same planner with the red-light stop layer.
     gps_noise: GPS noise levels: per-axis σ (m) of the white noise; each level scales the robot's GPS model
         (`robot.sim.gps`: white σ and drifting-bias σ) to this σ, keeping their ratio; 0 = perfect GPS.
-    position_source: `gps`, `odometry`, `fused` (Kalman filter of both) or `matched` (the filter with the GPS
-        bias in its state, map-matched onto the route: `citywalker.deploy.fusion`).
+    position_source: `gps`, `odometry`, `fused` (Kalman filter of both) or `matched` (the default: the filter
+        with the GPS bias in its state, map-matched onto the route, `citywalker.deploy.fusion` — the episode's
+        route is the simulator's sidewalk route, the walkable path a navigation app gives; docs/demo.md has
+        both).
     start_known: odometry / fused start at the route's first waypoint (the robot is placed there), not the
         first GPS fix.
     seed: first episode seed.
@@ -99,7 +112,7 @@ class ClosedLoopConfig:
     scenarios: tuple[str, ...] = ROUTE_KINDS
     planners: tuple[str, ...] = ("policy", "straight")
     gps_noise: tuple[float, ...] = (2.5,)
-    position_source: str = "fused"
+    position_source: str = "matched"
     start_known: bool = True
     seed: int = 0
     city_seeds: tuple[int, ...] = (0,)
@@ -213,12 +226,7 @@ def run_episode(
         subgoal_arrival_radius=cfg.subgoal_arrival_m,
         target_lookahead_m=cfg.target_lookahead_m or None,
     )
-    kwargs: dict[str, Any] = {}
-    if cfg.start_known and cfg.position_source != "gps":
-        kwargs["start"] = tuple(route.local[0])
-    if cfg.position_source == "matched":
-        kwargs["route"] = route.local
-    estimator = build_estimator(cfg.position_source, robot.geo, **kwargs)
+    estimator = episode_estimator(cfg, route)
     if hasattr(planner, "bind"):  # a privileged planner (the expert) reads the episode's truth
         planner.bind(robot)
     if callable(getattr(planner, "prepare", None)):  # a topological map of the route, recorded beforehand

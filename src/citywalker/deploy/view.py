@@ -16,9 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from citywalker.deploy.closed_loop import ClosedLoopConfig
+from citywalker.deploy.closed_loop import ClosedLoopConfig, episode_estimator
 from citywalker.deploy.controller import Controller, ControllerConfig
-from citywalker.deploy.fusion import build_estimator
 from citywalker.deploy.navigator import build_planner
 from citywalker.deploy.robot import SimRobot
 from citywalker.deploy.route import Route, RouteTracker
@@ -53,11 +52,10 @@ def record_episode(
             route, arrival_radius=cfg.goal_arrival_m, subgoal_arrival_radius=cfg.subgoal_arrival_m
         )
         plan = build_planner(planner, planner_options or {}, cfg.robot)
-        start = {"start": tuple(route.local[0])} if cfg.position_source != "gps" else {}
         step_length = getattr(plan, "step_length", cfg.robot.cruise_speed_mps)
         r = cfg.robot
         controller = Controller(ControllerConfig(max_v=r.max_v, max_omega=r.max_omega, lookahead=min(1.0, step_length)))
-        runtime = Runtime(robot, plan, build_estimator(cfg.position_source, robot.geo, **start), tracker, controller)
+        runtime = Runtime(robot, plan, episode_estimator(cfg, route), tracker, controller)
         out = Path(out)
         out.parent.mkdir(parents=True, exist_ok=True)
         rec = rr.RecordingStream("citywalker")
