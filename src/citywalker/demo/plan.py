@@ -90,8 +90,10 @@ class ExpertPlan:
             crossings are timed to meet red, so a curb in view predicts "stand" there and the stop head learns the
             curb, not the lamp; these arrive at green too and walk on. The detours among them walk past the red
             stripes of construction barriers, where a head reading lit colours otherwise stood for good, and keep
-            the swerve round them a large share of fine-tuning (38 % of the small scale's runs, 50 % in the first
+            the swerve round them a large share of fine-tuning (36 % of the small scale's runs, 50 % in the first
             recording alone; with crossings only 20 %, and the policy got round 1 of 6 construction zones).
+            How many: with 144 at the small scale the head stood through the green until the time ran out on
+            6–8 of 18 crossing routes in two unseen cities, with 288 on 3.
         The measurements behind these choices: docs/demo.md, "Measured".
     """
 
@@ -123,7 +125,7 @@ class ExpertPlan:
     push_every_s: float = 10.0
     push_m: float = 1.2
     clearance_m: float = 0.8
-    stop_clips: int = 144
+    stop_clips: int = 288
     stop_seed: int = 3
     stop_scenarios: tuple[str, ...] = ("crossing", "crossing", "detour")
 
@@ -319,7 +321,7 @@ def preset(scale: str) -> DemoPlan:
     return DemoPlan(
         scale=scale,
         video=VideoPlan(hours=10.0, clip_minutes=10.0, width=640, height=360, fps=30),
-        expert=ExpertPlan(train_clips=240, val_clips=20, test_clips=80, fps=15, stop_clips=576),
+        expert=ExpertPlan(train_clips=240, val_clips=20, test_clips=80, fps=15, stop_clips=1152),
         train=TrainPlan(
             width=768,
             depth=16,
