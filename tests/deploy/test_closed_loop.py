@@ -186,19 +186,14 @@ def test_the_benchmark_holds_the_position_to_the_episode_route_by_default():
     fixes."""
     from dataclasses import replace
 
-    from gps_fix import GEO, Fix
+    from gps_fix import GEO, steady_sideways_walk
 
     from citywalker.deploy.closed_loop import episode_estimator
-    from citywalker.deploy.fusion import Sensors
     from citywalker.deploy.route import Route
 
     route = Route(latlon=np.array(GEO.to_latlon(np.array([[0.0, 0.0], [0.0, 200.0]]))), geo=GEO)
     cfg = ClosedLoopConfig()
     matched, fused = episode_estimator(cfg, route), episode_estimator(replace(cfg, position_source="fused"), route)
-    for i in range(301):  # 1 m/s for 60 s, 5 Hz, a fix each second
-        t = i * 0.2
-        lat, lon = GEO.to_latlon(np.array([6.0, float(np.floor(t))]))
-        s = Sensors(t, Fix(float(np.floor(t)), float(lat), float(lon), 4.8), (0.0, t, 0.0), 0.0)
-        pm, pf = matched.update(s), fused.update(s)
+    pm, pf = steady_sideways_walk(matched, fused)
     assert abs(pm.east) < 0.5 and pm.north == pytest.approx(60.0, abs=1.0)
     assert pf.east > 3.0

@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 import pytest
-from gps_fix import GEO, Fix
+from gps_fix import GEO, Fix, steady_sideways_walk
 
 from citywalker.deploy.fusion import FusedEstimator, GpsEstimator, OdometryEstimator, Sensors, build_estimator
 from citywalker.geometry import wrap_angle
@@ -141,13 +141,8 @@ def test_map_matching_keeps_a_steady_sideways_gps_error_off_the_estimate():
     follows the fixes east, map-matching holds the estimate on the route line and still places it along it."""
     from citywalker.deploy.fusion import MapMatchedEstimator
 
-    at = lambda e, n: GEO.to_latlon(np.array([e, n]))  # noqa: E731
     route = np.array([[0.0, 0.0], [0.0, 200.0]])
     fused, matched = FusedEstimator(GEO, start=(0.0, 0.0)), MapMatchedEstimator(GEO, route, start=(0.0, 0.0))
-    for i in range(301):  # 1 m/s for 60 s, 5 Hz, a fix each second
-        t = i * 0.2
-        fix = Fix(float(math.floor(t)), *at(6.0, math.floor(t) * 1.0), 4.8)
-        s = Sensors(t, fix, (0.0, t, 0.0), 0.0)
-        pf, pm = fused.update(s), matched.update(s)
+    pf, pm = steady_sideways_walk(fused, matched)
     assert pf.east > 3.0  # the white-noise filter has moved most of the way to the biased fixes
     assert abs(pm.east) < 0.5 and pm.north == pytest.approx(60.0, abs=1.0)

@@ -21,7 +21,9 @@ __getattr__, __all__ = lazy_namespace(
     __name__,
     {
         "controller": "Command Controller ControllerConfig",
-        "fusion": "FusedEstimator FusionConfig GpsEstimator OdometryEstimator Pose Sensors build_estimator",
+        "fusion": (
+            "FusedEstimator FusionConfig GpsEstimator OdometryEstimator Pose Sensors build_estimator route_estimator"
+        ),
         "navigator": "Navigator NavigatorInputError PLANNERS Plan StaleInputError StraightPlanner build_planner",
         "robot": "ROBOTS Reading Robot RobotConfig SimRobot SimRobotConfig build_robot",
         "route": "Route RouteError RouteTracker load_route",

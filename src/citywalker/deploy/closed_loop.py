@@ -36,7 +36,7 @@ from citywalker.atomic import atomic_write_json, atomic_write_text
 from citywalker.config import ConfigError, to_dict
 from citywalker.deploy.closed_loop_report import headline_table, markdown_table, plot_episodes, summarise
 from citywalker.deploy.controller import Controller, ControllerConfig
-from citywalker.deploy.fusion import POSITION_SOURCES, Estimator, build_estimator
+from citywalker.deploy.fusion import POSITION_SOURCES, Estimator, route_estimator
 from citywalker.deploy.navigator import PLANNERS, build_planner
 from citywalker.deploy.robot import SimRobot, SimRobotConfig
 from citywalker.deploy.route import Route, RouteTracker
@@ -61,12 +61,8 @@ def _closed_loop_robot() -> SimRobotConfig:
 def episode_estimator(cfg: ClosedLoopConfig, route: Route) -> Estimator:
     """The position estimator of one episode on `route`: `cfg.position_source`, started at the route's first
     waypoint where the robot is placed (`cfg.start_known`), and held to the route when it is `matched`."""
-    kwargs: dict[str, Any] = {}
-    if cfg.start_known and cfg.position_source != "gps":
-        kwargs["start"] = tuple(route.local[0])
-    if cfg.position_source == "matched":
-        kwargs["route"] = route.local
-    return build_estimator(cfg.position_source, route.geo, **kwargs)
+    local = route.local
+    return route_estimator(cfg.position_source, route.geo, local, tuple(local[0]) if cfg.start_known else None)
 
 
 def base_planner(name: str) -> str:

@@ -392,3 +392,14 @@ def build_estimator(name: str, geo: GeoReference, **kwargs) -> Estimator:
     if name not in ESTIMATORS:
         raise KeyError(f"unknown position source {name!r}; known: {sorted(ESTIMATORS)}")
     return ESTIMATORS[name](geo, **kwargs)
+
+
+def route_estimator(
+    name: str, geo: GeoReference, route: np.ndarray, start: tuple[float, float] | None = None
+) -> Estimator:
+    """`build_estimator` for a robot that follows `route` (N, 2) metres east, north around `geo`: `matched` is held
+    to it; `start` (where the robot is placed, if known) for every source but `gps`."""
+    kwargs: dict = {} if start is None or name == "gps" else {"start": start}
+    if name == "matched":
+        kwargs["route"] = route
+    return build_estimator(name, geo, **kwargs)

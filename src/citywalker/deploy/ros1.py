@@ -39,7 +39,7 @@ import numpy as np
 
 from citywalker.config import ConfigError, from_dict, to_dict
 from citywalker.deploy.controller import Controller, ControllerConfig
-from citywalker.deploy.fusion import Sensors, build_estimator
+from citywalker.deploy.fusion import Sensors, route_estimator
 from citywalker.deploy.robot import ROBOTS, Reading, RobotConfig
 from citywalker.deploy.route import RouteTracker, load_route
 from citywalker.errors import MissingDependencyError
@@ -309,8 +309,7 @@ def run_node(
         )
     )
     tracker = RouteTracker.for_route(route)
-    held = {"route": route.local} if cfg.estimator == "matched" else {}
-    estimator = build_estimator(cfg.estimator, route.geo, **held)
+    estimator = route_estimator(cfg.estimator, route.geo, route.local)
     runtime = Runtime(robot, plan, estimator, tracker, controller, cfg.plan_hz or None)
     rate = ros.rospy.Rate(cfg.control_hz)
     steps, ended = 0, "shutdown"
