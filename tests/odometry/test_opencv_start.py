@@ -11,6 +11,7 @@ import cv2
 import numpy as np
 
 from citywalker.camera import Intrinsics
+from citywalker.geometry import rot_angle_deg
 from citywalker.odometry import build_backend, evaluate
 from citywalker.odometry.base import ClipSpan
 from citywalker.odometry.opencv_vo import OpenCVVOConfig
@@ -53,9 +54,16 @@ def test_a_camera_standing_before_it_moves_is_posed_where_it_stood(kitti07):
     assert np.linalg.norm(held - held.mean(0), axis=1).max() < 0.02
 
 
-def test_without_backfill_the_abandoned_frames_stay_unposed(kitti07):
-    """The same clip with `backfill_frames=0` leaves the given-up attempt's frames out, as before."""
+def test_without_backfill_the_abandoned_frames_are_posed_as_standing(kitti07):
+    """With `backfill_frames=0` the map does not locate the given-up attempt's frames: they are posed as a
+    camera standing on the spot (their own segment, `standing`: one position, and the orientation the held
+    frames share), and the map's segment follows them."""
     frames, _ = _held_start(kitti07)
-    traj, stats = _track(kitti07, frames, OpenCVVOConfig(backfill_frames=0))
-    assert stats["unposed_frames"] >= OpenCVVOConfig().max_init_frames - 1
-    assert len(traj) == len(frames) - stats["unposed_frames"]
+    span = ClipSpan("held", kitti07, 0.0, frames[-1][0], ())
+    res = build_backend("opencv", backfill_frames=0).run(iter(frames), K, span)
+    stand, walk = res.segments[0], res.segments[-1]
+    assert stand.end_reason == "standing" and len(stand.t) >= OpenCVVOConfig().max_init_frames - 1
+    assert np.abs(stand.poses[:, :3, 3]).max() == 0.0
+    assert rot_angle_deg(stand.poses[:, :3, :3]).max() < 0.05  # the held frames do not turn
+    assert walk.t[0] > stand.t[-1] and res.stats["standing_frames"] == len(stand.t)
+    assert res.stats["poses"] == len(frames) - res.stats["unposed_frames"]

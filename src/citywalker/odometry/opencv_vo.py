@@ -35,7 +35,7 @@ camera moved beyond its uncertainty while they were tracked. The estimate carrie
 from __future__ import annotations
 
 import copy
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -44,10 +44,14 @@ import numpy as np
 
 from citywalker.camera import Intrinsics
 from citywalker.config import to_dict
+from citywalker.geometry import rot_angle_deg
 from citywalker.odometry.base import ClipSpan, OdometryBackend, OdometryResult, TrackedSegment, register_backend
 from citywalker.odometry.bundle import INTRINSIC_DIMS, Adjustment, IntrinsicsPrior, bundle_adjust
 from citywalker.odometry.flow import track_lk
 from citywalker.odometry.radial_scan import scan_k1
+from citywalker.odometry.rotation_fit import LENS_TERMS, RotationFit, fit_rotation
+from citywalker.odometry.standing import END_REASON as STANDING
+from citywalker.odometry.standing import StandingRuns
 
 RADIAL = ("k1", "k2", "k3")  # radial distortion terms, in the order a self-calibration adds them
 MIN_CALIB_KEYFRAMES = 4  # fewer keyframes than this are never self-calibrated on
@@ -57,6 +61,9 @@ MIN_FIXED_BASELINE = 0.05
 # a reference view that is fading (under 60 % of its tracks left) initialises only when this share of the tracks
 # left fits the essential matrix (its first two keyframes stay fixed for good: a weak pair is never corrected)
 FADING_INLIER_SHARE = 0.5
+# map positions this share of the near depth apart may be one place (see _calibrate_on_turn)
+STANDING_DEPTH_SHARE = 0.02
+TURN_GAIN = 1.5  # a turn on the spot is calibrated on again once it is this many times as wide as the last
 
 
 @dataclass
@@ -76,6 +83,12 @@ class OpenCVVOConfig:
         pnp_px: PnP RANSAC reprojection threshold.
         reproj_max_px: largest reprojection error of a new triangulated point.
         init_parallax_px: median image motion not explained by rotation that initialisation needs.
+        rotation_px: two views whose motion a rotation explains to within this median (pixels at 640 px width),
+            with the lens terms the clip does not state fitted as well (`rotation_fit`), show no parallax: the
+            map does not start from them, a turn on the spot self-calibrates from them, and frames no map
+            locates are posed by rotation alone while it explains them frame to frame (`standing`).
+        turn_calib_deg: a segment's camera that turned this far on the spot self-calibrates from the turn.
+        turn_frames: how many frames back a turn on the spot is looked for.
         kf_parallax_px: median image motion not explained by rotation, since the last keyframe, that makes a
             new keyframe (so keyframes are spaced by baseline, not by turning).
         kf_min_points: fewer 3-D points than this in view makes a new keyframe.
@@ -138,6 +151,9 @@ class OpenCVVOConfig:
     pnp_px: float = 2.0
     reproj_max_px: float = 2.0
     init_parallax_px: float = 6.0
+    rotation_px: float = 0.5
+    turn_calib_deg: float = 6.0
+    turn_frames: int = 10
     kf_parallax_px: float = 12.0
     kf_min_points: int = 150
     min_angle_deg: float = 1.0
@@ -195,7 +211,8 @@ class OpenCVVO(OdometryBackend):
             for t, img in frames:
                 tracker.step(t, img)
             tracker.finish("end")
-        return OdometryResult(tracker.segments, tracker.stats())
+        segments = tracker.segments + (tracker.standing.segments if tracker.standing else [])
+        return OdometryResult(sorted(segments, key=lambda s: s.t[0]), tracker.stats())
 
 
 class _Tracker:
@@ -225,6 +242,9 @@ class _Tracker:
         # (t, image) of the segment's abandoned initialisation attempts, oldest first; outlives `_reset` (a replay
         # starts at the last attempt and locates them again), let go when the segment ends
         self.abandoned: list[tuple[float, np.ndarray]] = []
+        # frames no map was started for, posed by their rotation alone where it explains them (set at the first
+        # frame, which gives the pixel scale)
+        self.standing: StandingRuns | None = None
         self.replaying = False
         self._reset()
 
@@ -260,6 +280,9 @@ class _Tracker:
         self.buffer: list[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = []  # (t, ids, pixels, image) to init
         self.rvec = np.zeros(3)
         self.tvec = np.zeros(3)
+        # the last frames' (pose, track ids, pixels), and the turn on the spot last calibrated on since a keyframe
+        self.turn_hist: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        self.turn_deg = 0.0
 
     def _keep(self, m: np.ndarray) -> None:
         for name in ("pts", "prev_pts", "kf_pts", "kf_of", "xyz", "ray_deg", "last_kf_pts", "tid"):
@@ -272,9 +295,11 @@ class _Tracker:
             if not self.replaying and self.calib.due_at_end(self.cfg, n):  # a last window reaching the end
                 self._calibrate(n)
             if self.replay is not None:
+                # the frame that ends the segment starts the next one: a replay must not pose it in this one too
+                self.replay.frames = [f for f in self.replay.frames if f[0] <= self.seg_t[-1]]
                 self._replay_if_moved()
         if self.state == "init":
-            self.n_unposed += len(self.buffer) + len(self.abandoned)
+            self._stand(self.abandoned + [(tb, ib) for tb, _, _, ib in self.buffer])
         elif self.state == "track":
             if len(self.seg_t) >= self.cfg.min_segment_poses:
                 wc = np.array([_inv34(p) for p in self._final_poses()])
@@ -287,12 +312,13 @@ class _Tracker:
         self._reset()
 
     def stats(self) -> dict[str, Any]:
-        poses = int(sum(len(s.t) for s in self.segments))
+        segments = self.segments + (self.standing.segments if self.standing else [])
         return {
             "frames": self.n_frames,
-            "poses": poses,
-            "segments": len(self.segments),
-            "unposed_frames": self.n_unposed,
+            "poses": int(sum(len(s.t) for s in segments)),
+            "segments": len(segments),
+            "unposed_frames": self.n_unposed + (self.standing.unposed if self.standing else 0),
+            "standing_frames": sum(len(s.t) for s in segments if s.end_reason == STANDING),
             "black_frames": self.n_black,
             "dropped_short_segments": self.n_dropped_segments,
             "keyframes": self.n_keyframes,
@@ -322,6 +348,18 @@ class _Tracker:
         self.thumb = thumb
         if self.state == "empty":
             self.px = img.shape[1] / 640.0
+            if self.standing is None:
+                cfg = self.cfg
+                dist = max(2, int(round(cfg.min_distance * self.px)))
+                self.standing = StandingRuns(
+                    self.lk,
+                    cfg.max_features,
+                    dist,
+                    cfg.quality,
+                    cfg.rotation_px * self.px,
+                    cfg.min_inliers,
+                    cfg.min_segment_poses,
+                )
             self._start(t, img)
             return
         n_before = len(self.pts)
@@ -352,7 +390,8 @@ class _Tracker:
         names = ("n_frames", "n_black", "n_unposed", "n_dropped_segments", "n_keyframes", "n_pure_rotation")
         out: dict[str, Any] = {k: getattr(self, k) for k in (*names, "n_init_restarts")}
         lists = {"tracked": list(self.tracked), "inlier_ratio": list(self.inlier_ratio)}
-        return out | lists | {"abandoned": list(self.abandoned)}
+        standing = self.standing.copy() if self.standing else None
+        return out | lists | {"abandoned": list(self.abandoned), "standing": standing}
 
     def _replay_if_moved(self) -> None:
         """The segment's first frames are let go (the buffer is full, or the segment ends). Before that, while
@@ -380,7 +419,7 @@ class _Tracker:
         skip = ("replay", "abandoned")  # shared with the replay; the frames' images are shared, not copied
         first = copy.deepcopy({k: v for k, v in vars(self).items() if k not in skip}, frames)
         for k, v in rp.counters.items():
-            setattr(self, k, list(v) if isinstance(v, list) else v)  # a copy: the lists grow in place
+            setattr(self, k, v.copy() if isinstance(v, list | StandingRuns) else v)  # a copy: they grow in place
         self.replay = None
         self.replaying = True
         self.thumb = None
@@ -397,7 +436,7 @@ class _Tracker:
 
     def _posed(self) -> int:
         """Rows posed so far in the clip (finished segments and the current one)."""
-        return sum(len(s.t) for s in self.segments) + len(self.seg_t)
+        return sum(len(s.t) for s in self.segments) + len(self.seg_t) + (self.standing.posed if self.standing else 0)
 
     def _start(self, t: float, img: np.ndarray) -> None:
         self._reset()
@@ -483,7 +522,7 @@ class _Tracker:
         if few or len(self.buffer) > cfg.max_init_frames or lost:
             self.abandoned += [(tb, ib) for tb, _, _, ib in self.buffer[:-1]]
             drop = max(0, len(self.abandoned) - cfg.backfill_frames)
-            self.n_unposed += drop
+            self._stand(self.abandoned[:drop], end=False)  # the later ones may still be located by a map
             self.abandoned = self.abandoned[drop:]
             self.n_init_restarts += 1
             self._start(t, img)
@@ -502,6 +541,8 @@ class _Tracker:
         n, r, tv, mask = cv2.recoverPose(e, xa, xb, self.k, mask=mask)
         if n < max(cfg.min_inliers, min_share * len(xa)) or self._parallax(r, xa, xb) < cfg.init_parallax_px * self.px:
             return False  # mostly rotation so far: wait for more baseline
+        if self._turned_only(r):
+            return False  # a rotation seen through another lens: no parallax either
         p1 = np.hstack([r, tv.reshape(3, 1)])
         inl = mask.ravel() > 0
         xyz, good, _, ang = self._triangulate(self.kfs[0], p1, xa, xb)
@@ -545,6 +586,71 @@ class _Tracker:
         self.kf_row.append(len(self.seg_t) - 1)
         return True
 
+    def _turned_only(self, r: np.ndarray) -> bool:
+        """Whether a rotation explains the motion from the attempt's first frame to this one with the lens terms
+        the clip does not state fitted too (`rotation_fit`): the parallax under the lens in use may be its error."""
+        free = tuple(p for p in LENS_TERMS if p in self.calib.free)
+        if not free:
+            return False
+        sigma = {p: self.calib.prior.sigma[p] for p in free}
+        fit = fit_rotation(self.kf_pts, self.pts, self.cam, free, sigma, rotation=r)
+        if fit.at_bound or fit.unexplained_px >= self.cfg.rotation_px * self.px:
+            return False
+        if not self.replaying:  # a turn on the spot shows the lens as well as a map would (no depths to fit)
+
+            def turn(free: tuple[str, ...]) -> RotationFit | None:
+                again = fit_rotation(self.kf_pts, self.pts, self.cam, free, sigma, rotation=fit.rotation)
+                return None if again.at_bound else again
+
+            self._choose(turn)
+        return True
+
+    def _calibrate_on_turn(self, pose: np.ndarray) -> None:
+        """Self-calibrate from a turn on the spot within a segment (a walker stopped at a light, looking around):
+        when the view turned by `turn_calib_deg` (and then each `TURN_GAIN` times as far again until the next
+        keyframe) from one of the last `turn_frames` frames, the rotation between the two is fitted with the
+        lens free (`rotation_fit`: no map, so no leaning towards the camera it was built with). Where the
+        rotation explains the motion (no parallax: the camera stood), the fit is adopted when it determines the
+        lens better than the estimate in use. Only frames the map places near the current one are tried (a walk
+        is metres), but it is the image that tells standing from moving: under a lens that is off the map's
+        positions take small false steps."""
+        cfg = self.cfg
+        self.turn_hist.append((pose, self.tid.copy(), self.pts.copy()))
+        del self.turn_hist[: -cfg.turn_frames]
+        has = ~np.isnan(self.xyz[:, 0])
+        if not has.any():
+            return
+        near = float(np.percentile((self.xyz[has] @ pose[:, :3].T + pose[:, 3])[:, 2], 25))
+        # frames the map has within STANDING_DEPTH_SHARE of the near depth: the image decides, not the map
+        angles = [
+            float(rot_angle_deg(pose[:, :3] @ p[:, :3].T))
+            if np.linalg.norm(_centre(pose) - _centre(p)) < STANDING_DEPTH_SHARE * near
+            else 0.0
+            for p, _, _ in self.turn_hist
+        ]
+        i = int(np.argmax(angles))
+        if angles[i] < max(cfg.turn_calib_deg, TURN_GAIN * self.turn_deg):
+            return
+        self.turn_deg = angles[i]
+        ref_pose, ref_tid, ref_pts = self.turn_hist[i]
+        _, ia, ib = np.intersect1d(ref_tid, self.tid, assume_unique=True, return_indices=True)
+        if len(ia) < 2 * cfg.min_inliers:
+            return
+        xa, xb, r_rel = ref_pts[ia], self.pts[ib], pose[:, :3] @ ref_pose[:, :3].T
+        free = tuple(p for p in LENS_TERMS if p in self.calib.free)
+        sigma = {p: self.calib.prior.sigma[p] for p in free}
+
+        def turn(trial: tuple[str, ...]) -> RotationFit | None:
+            fit = fit_rotation(xa, xb, self.cam, trial, sigma, rotation=r_rel)
+            return None if fit.at_bound or fit.unexplained_px >= cfg.rotation_px * self.px else fit
+
+        if turn(free) is not None and self._choose(turn) is not None:  # the map follows the new camera
+            n = len(self.kfs)
+            first = max(0, n - cfg.calib_window)
+            points = self._adjust(first, cfg.ba_iterations, n_fixed=n - first)
+            if points is not None:
+                self._apply(points)
+
     def _backfill(self, xyz: np.ndarray, px: np.ndarray) -> list[tuple[float, np.ndarray]]:
         """Locate the abandoned attempts' frames, newest first, by tracking the first keyframe's mapped points
         (`xyz`, seen at pixels `px` there) backwards frame by frame, with a forward–backward check, and PnP. Only
@@ -568,8 +674,16 @@ class _Tracker:
                 break
             pose, ref, pts, px0, xyz = located, img, p1, px0[ok], xyz[ok]
             out.append((t, pose))
-        self.n_unposed += len(self.abandoned) - len(out)
+        self._stand(self.abandoned[: len(self.abandoned) - len(out)])
         return out[::-1]
+
+    def _stand(self, frames: list[tuple[float, np.ndarray]], end: bool = True) -> None:
+        """Frames no map will locate, in time order, posed by rotation alone where it explains them
+        (`standing`); `end`: the frames after them do not follow on (a map's segment, or none)."""
+        for t, img in frames:
+            self.standing.feed(t, img, self.cam)
+        if end:
+            self.standing.end()
 
     # ------------------------------------------------------------------ tracking
     def _locate(self, t: float, img: np.ndarray) -> None:
@@ -615,6 +729,8 @@ class _Tracker:
         # the two decisions below measure parallax in undistorted pixels: a rotation moves them as K R K⁻¹ says
         self._count_pure_rotation(prev_pose, pose, self._u(self.prev_pts[keep]), self._u(self.pts[keep]))
         self._keep(keep)
+        if self.calib.free and not self.replaying:
+            self._calibrate_on_turn(pose)
         n3d = int((~np.isnan(self.xyz[:, 0])).sum())
         r_rel = pose[:, :3] @ self.kfs[-1][:, :3].T
         parallax = self._parallax(r_rel, self._u(self.last_kf_pts), self._u(self.pts))
@@ -623,6 +739,7 @@ class _Tracker:
 
     def _keyframe(self, img: np.ndarray, pose: np.ndarray) -> None:
         self.kfs.append(pose)
+        self.turn_deg = 0.0
         self.n_keyframes += 1
         if self.cfg.retriangulate:
             sel = np.arange(len(self.pts))
@@ -760,8 +877,7 @@ class _Tracker:
         cfg, c = self.cfg, self.calib
         first = max(0, n - cfg.calib_window)
         c.start_run(n, self._view_span(first))
-        free, start = c.trial(), self.cam
-        if "k1" in free and not c.scanned and self.replay is not None:
+        if "k1" in c.trial() and not c.scanned and self.replay is not None:
             c.scanned = True  # once per clip: a first guess of k1 from the raw tracks of the segment's start
             guess = scan_k1(
                 [img for _, img in self.replay.frames], self.cam, self.lk, cfg.init_parallax_px * 3 * self.px
@@ -770,12 +886,34 @@ class _Tracker:
                 self._set_camera(replace(self.cam, k1=guess[0]))  # the map was built without it: track again
                 self.replay.now = True
                 return
+        runs: dict[tuple[str, ...], _Adjusted] = {}
+
+        def adjust(free: tuple[str, ...]) -> Adjustment | None:
+            runs[free] = a = self._adjust(first, cfg.calib_iterations, free, max_points=cfg.calib_points)
+            return None if a is None else a.result
+
+        free = self._choose(adjust)
+        if free is not None:
+            self._apply(runs[free])
+            points = self._adjust(first, cfg.ba_iterations, n_fixed=n - first)
+            if points is not None:
+                self._apply(points)
+
+    def _choose(self, estimate: Callable[[tuple[str, ...]], Any]) -> tuple[str, ...] | None:
+        """How many intrinsics the images support, for any estimator of them (the map's bundle adjustment, a
+        rotation fit): `estimate(free)` returns a result with `camera`, `std` and `noise_px`, or None. A focal
+        length it did not determine and a highest radial term not significantly different from its start are put
+        back, and the rest estimated again; the outcome is adopted (`_Calibration.adopt`) when it determines its
+        main unknown better than the estimate in use. Returns the free terms of the adopted result (the camera in
+        use is then its camera), or None (the camera in use as before)."""
+        c, start = self.calib, self.cam
+        free = c.trial()
         paired = False  # whether k1 and k2 are being tried together, k1 alone not having been significant
         while free:  # the camera in use holds the values of whatever is not free
-            a = self._adjust(first, cfg.calib_iterations, free, max_points=cfg.calib_points)
-            if a is None:
+            result = estimate(free)
+            if result is None:
                 break
-            drop = c.weak(a.result, free, cfg)
+            drop = c.weak(result, free, self.cfg)
             if drop == ("k1",) and c.order == 0 and "k2" in c.radial and not paired:
                 # a lens whose k2 partly cancels k1 towards the edges (fisheyes: k1 ≈ −0.15, k2 ≈ +0.07) shows
                 # no significant k1 alone; the pair is judged by k2, the highest term
@@ -784,17 +922,15 @@ class _Tracker:
             if paired and "k2" in drop:
                 drop = (*drop, "k1")
             if not drop:
-                if c.improves(a.result, free):
-                    c.adopt(a.result, free)
-                    self._apply(a)
-                    points = self._adjust(first, cfg.ba_iterations, n_fixed=n - first)
-                    if points is not None:
-                        self._apply(points)
-                    return
+                if c.improves(result, free):
+                    c.adopt(result, free)
+                    self._set_camera(result.camera)
+                    return free
                 break
             free = tuple(p for p in free if p not in drop)
             self._set_camera(c.without(start, drop))
         self._set_camera(start)
+        return None
 
     def _view_span(self, first: int) -> float:
         """Largest angle (degrees) between the optical axes of keyframes `first`…: how far the view turned."""
@@ -891,7 +1027,7 @@ class _Tracker:
     def _count_pure_rotation(self, pa: np.ndarray, pb: np.ndarray, xa: np.ndarray, xb: np.ndarray) -> None:
         """A frame that turns but whose tracks move only as the rotation explains (no parallax)."""
         r_rel = pb[:, :3] @ pa[:, :3].T
-        angle = np.degrees(np.arccos(np.clip((np.trace(r_rel) - 1) / 2, -1, 1)))
+        angle = rot_angle_deg(r_rel)
         if angle >= self.cfg.pure_rotation_deg and len(xa) and self._parallax(r_rel, xa, xb) < 0.5:
             self.n_pure_rotation += 1
 
