@@ -62,7 +62,7 @@ MIN_FIXED_BASELINE = 0.05
 # left fits the essential matrix (its first two keyframes stay fixed for good: a weak pair is never corrected)
 FADING_INLIER_SHARE = 0.5
 # map positions this share of the near depth apart may be one place (see _calibrate_on_turn)
-STANDING_DEPTH_SHARE = 0.02
+STANDING_DEPTH_SHARE = 0.05
 TURN_GAIN = 1.5  # a turn on the spot is calibrated on again once it is this many times as wide as the last
 
 
