@@ -88,7 +88,7 @@ def _intrinsics_vector(cam: Intrinsics, free: tuple[str, ...]) -> np.ndarray:
     return np.array([v for name in free for v in parts[name]], np.float64)
 
 
-def _with_update(cam: Intrinsics, free: tuple[str, ...], d: np.ndarray) -> Intrinsics:
+def with_update(cam: Intrinsics, free: tuple[str, ...], d: np.ndarray) -> Intrinsics:
     i, out = 0, cam
     for name in free:
         if name == "f":
@@ -102,7 +102,7 @@ def _with_update(cam: Intrinsics, free: tuple[str, ...], d: np.ndarray) -> Intri
     return out
 
 
-def _robust_noise(res: np.ndarray, huber_px: float) -> float:
+def robust_noise(res: np.ndarray, huber_px: float) -> float:
     """Pixel noise per coordinate: 1.4826 × the median absolute residual coordinate of the inlier observations."""
     inl = np.linalg.norm(res, axis=1) <= 3 * huber_px
     r = np.abs(res[inl]).ravel() if inl.any() else np.abs(res).ravel()
@@ -172,7 +172,7 @@ def bundle_adjust(
     cam_idx, pt_idx, uv, res, xc, inside = cam_idx[keep], pt_idx[keep], uv[keep], res[keep], xc[keep], inside[keep]
     if len(uv) == 0:
         return Adjustment(cams, points, full, camera, {}, 1.0, 0.0)
-    noise = _robust_noise(res[inside], huber_px)
+    noise = robust_noise(res[inside], huber_px)
     cost, data_cost, w = robust_cost(res, theta, noise, inside)
     cam_start = np.searchsorted(cam_idx, np.arange(m))
     cam_empty = np.bincount(cam_idx, minlength=m) == 0
@@ -298,7 +298,7 @@ def bundle_adjust(
                 new_cams[n_fixed + c, :, :3] = cv2.Rodrigues(dc[c, :3])[0] @ cams[n_fixed + c, :, :3]
                 new_cams[n_fixed + c, :, 3] = cams[n_fixed + c, :, 3] + dc[c, 3:]
             new_pts = points + dpts
-            new_cam = _with_update(camera, free, di) if q else camera
+            new_cam = with_update(camera, free, di) if q else camera
             new_theta = theta + di
             new_res, new_xc, new_inside = residuals(new_cams, new_pts, new_cam)
             new_cost, new_data, new_w = robust_cost(new_res, new_theta, noise, new_inside)
@@ -315,7 +315,7 @@ def bundle_adjust(
         it += 1
     std: dict[str, float] = {}
     if q and s_last is not None:
-        noise = _robust_noise(res[inside], huber_px)
+        noise = robust_noise(res[inside], huber_px)
         try:
             sd = np.sqrt(np.maximum(np.diag(np.linalg.inv(s_last)[-q:, -q:]), 0.0)) * noise
         except np.linalg.LinAlgError:

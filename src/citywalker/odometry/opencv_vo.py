@@ -47,7 +47,7 @@ from citywalker.config import to_dict
 from citywalker.geometry import rot_angle_deg
 from citywalker.odometry.base import ClipSpan, OdometryBackend, OdometryResult, TrackedSegment, register_backend
 from citywalker.odometry.bundle import INTRINSIC_DIMS, Adjustment, IntrinsicsPrior, bundle_adjust
-from citywalker.odometry.flow import track_lk
+from citywalker.odometry.flow import corners_away_from, track_lk
 from citywalker.odometry.radial_scan import scan_k1
 from citywalker.odometry.rotation_fit import LENS_TERMS, RotationFit, fit_rotation
 from citywalker.odometry.standing import END_REASON as STANDING
@@ -211,8 +211,7 @@ class OpenCVVO(OdometryBackend):
             for t, img in frames:
                 tracker.step(t, img)
             tracker.finish("end")
-        segments = tracker.segments + (tracker.standing.segments if tracker.standing else [])
-        return OdometryResult(sorted(segments, key=lambda s: s.t[0]), tracker.stats())
+        return OdometryResult(tracker.all_segments(), tracker.stats())
 
 
 class _Tracker:
@@ -311,8 +310,13 @@ class _Tracker:
         self.abandoned = []
         self._reset()
 
-    def stats(self) -> dict[str, Any]:
+    def all_segments(self) -> list[TrackedSegment]:
+        """The map's segments and the standing runs, in time order."""
         segments = self.segments + (self.standing.segments if self.standing else [])
+        return sorted(segments, key=lambda s: s.t[0])
+
+    def stats(self) -> dict[str, Any]:
+        segments = self.all_segments()
         return {
             "frames": self.n_frames,
             "poses": int(sum(len(s.t) for s in segments)),
@@ -455,10 +459,10 @@ class _Tracker:
         if want < self.cfg.max_features // 4:
             return
         dist = max(2, int(round(self.cfg.min_distance * self.px)))
-        c = self._corners(img, want, dist)
+        c = corners_away_from(img, self.pts, want, self.cfg.quality, dist)
         if c is None:
             return
-        c = c.reshape(-1, 2).astype(np.float32)
+        c = c.astype(np.float32)
         n = len(c)
         self.pts = np.vstack([self.pts, c])
         self.prev_pts = np.vstack([self.prev_pts, c])
@@ -469,14 +473,6 @@ class _Tracker:
         self.ray_deg = np.concatenate([self.ray_deg, np.zeros(n)])
         self.tid = np.concatenate([self.tid, np.arange(self.next_id, self.next_id + n)])
         self.next_id += n
-
-    def _corners(self, img: np.ndarray, want: int, dist: int) -> np.ndarray | None:
-        """Up to `want` strong corners (minimum eigenvalue, Shi–Tomasi) `dist` apart, away from current tracks."""
-        mask = np.full(img.shape[:2], 255, np.uint8)
-        for x, y in self.pts.astype(int):
-            cv2.circle(mask, (int(x), int(y)), dist, 0, -1)
-        c = cv2.goodFeaturesToTrack(img, want, self.cfg.quality, dist, mask=mask, blockSize=5)
-        return None if c is None else c.reshape(-1, 2)
 
     def _track(self, img: np.ndarray) -> None:
         """LK-track all points into `img`, dropping failed tracks; `prev_pts` keeps their previous positions."""
@@ -589,10 +585,9 @@ class _Tracker:
     def _turned_only(self, r: np.ndarray) -> bool:
         """Whether a rotation explains the motion from the attempt's first frame to this one with the lens terms
         the clip does not state fitted too (`rotation_fit`): the parallax under the lens in use may be its error."""
-        free = tuple(p for p in LENS_TERMS if p in self.calib.free)
+        free, sigma = self._lens_prior()
         if not free:
             return False
-        sigma = {p: self.calib.prior.sigma[p] for p in free}
         fit = fit_rotation(self.kf_pts, self.pts, self.cam, free, sigma, rotation=r)
         if fit.at_bound or fit.unexplained_px >= self.cfg.rotation_px * self.px:
             return False
@@ -618,18 +613,17 @@ class _Tracker:
         self.turn_hist.append((pose, self.tid.copy(), self.pts.copy()))
         del self.turn_hist[: -cfg.turn_frames]
         has = ~np.isnan(self.xyz[:, 0])
-        if not has.any():
+        wide = max(cfg.turn_calib_deg, TURN_GAIN * self.turn_deg)
+        angles = [float(rot_angle_deg(pose[:, :3] @ p[:, :3].T)) for p, _, _ in self.turn_hist]
+        if not has.any() or max(angles) < wide:
             return
         near = float(np.percentile((self.xyz[has] @ pose[:, :3].T + pose[:, 3])[:, 2], 25))
         # frames the map has within STANDING_DEPTH_SHARE of the near depth: the image decides, not the map
-        angles = [
-            float(rot_angle_deg(pose[:, :3] @ p[:, :3].T))
-            if np.linalg.norm(_centre(pose) - _centre(p)) < STANDING_DEPTH_SHARE * near
-            else 0.0
-            for p, _, _ in self.turn_hist
-        ]
+        for j, (p, _, _) in enumerate(self.turn_hist):
+            if np.linalg.norm(_centre(pose) - _centre(p)) >= STANDING_DEPTH_SHARE * near:
+                angles[j] = 0.0
         i = int(np.argmax(angles))
-        if angles[i] < max(cfg.turn_calib_deg, TURN_GAIN * self.turn_deg):
+        if angles[i] < wide:
             return
         self.turn_deg = angles[i]
         ref_pose, ref_tid, ref_pts = self.turn_hist[i]
@@ -637,19 +631,29 @@ class _Tracker:
         if len(ia) < 2 * cfg.min_inliers:
             return
         xa, xb, r_rel = ref_pts[ia], self.pts[ib], pose[:, :3] @ ref_pose[:, :3].T
-        free = tuple(p for p in LENS_TERMS if p in self.calib.free)
-        sigma = {p: self.calib.prior.sigma[p] for p in free}
+        free, sigma = self._lens_prior()
+        fits: dict[tuple[str, ...], RotationFit | None] = {}  # per trial: the selection may ask for `free` again
 
         def turn(trial: tuple[str, ...]) -> RotationFit | None:
-            fit = fit_rotation(xa, xb, self.cam, trial, sigma, rotation=r_rel)
-            return None if fit.at_bound or fit.unexplained_px >= cfg.rotation_px * self.px else fit
+            if trial not in fits:
+                fit = fit_rotation(xa, xb, self.cam, trial, sigma, rotation=r_rel)
+                fits[trial] = None if fit.at_bound or fit.unexplained_px >= cfg.rotation_px * self.px else fit
+            return fits[trial]
 
         if turn(free) is not None and self._choose(turn) is not None:  # the map follows the new camera
-            n = len(self.kfs)
-            first = max(0, n - cfg.calib_window)
-            points = self._adjust(first, cfg.ba_iterations, n_fixed=n - first)
-            if points is not None:
-                self._apply(points)
+            self._refit_points(max(0, len(self.kfs) - cfg.calib_window))
+
+    def _lens_prior(self) -> tuple[tuple[str, ...], dict[str, float]]:
+        """The lens terms a rotation fit frees (what the clip does not state) and their prior widths."""
+        free = tuple(p for p in LENS_TERMS if p in self.calib.free)
+        return free, {p: self.calib.prior.sigma[p] for p in free}
+
+    def _refit_points(self, first: int) -> None:
+        """Every map point keyframes `first`… see, adjusted to them and the camera in use (the keyframes fixed):
+        after the camera changed."""
+        points = self._adjust(first, self.cfg.ba_iterations, n_fixed=len(self.kfs) - first)
+        if points is not None:
+            self._apply(points)
 
     def _backfill(self, xyz: np.ndarray, px: np.ndarray) -> list[tuple[float, np.ndarray]]:
         """Locate the abandoned attempts' frames, newest first, by tracking the first keyframe's mapped points
@@ -895,9 +899,7 @@ class _Tracker:
         free = self._choose(adjust)
         if free is not None:
             self._apply(runs[free])
-            points = self._adjust(first, cfg.ba_iterations, n_fixed=n - first)
-            if points is not None:
-                self._apply(points)
+            self._refit_points(first)
 
     def _choose(self, estimate: Callable[[tuple[str, ...]], Any]) -> tuple[str, ...] | None:
         """How many intrinsics the images support, for any estimator of them (the map's bundle adjustment, a

@@ -11,14 +11,14 @@ motion of points at different depths, or the expansion of walking forward, into 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
 from scipy.optimize import least_squares
 
 from citywalker.camera import Intrinsics
-from citywalker.odometry.bundle import NOISE_FLOOR_PX
+from citywalker.odometry.bundle import robust_noise, with_update
 
 LENS_TERMS = ("f", "k1", "k2", "k3")  # what the fit may free: log focal length, radial terms (normalised)
 BOUND_SIGMAS = 2.0  # the fitted lens stays within this many prior widths of the start (the focal length: × 2)
@@ -44,17 +44,6 @@ class RotationFit:
     std: dict[str, float]
     noise_px: float
     at_bound: bool = False
-
-
-def _with(camera: Intrinsics, free: tuple[str, ...], theta: np.ndarray) -> Intrinsics:
-    out = camera
-    for name, v in zip(free, theta, strict=True):
-        if name == "f":
-            s = float(np.exp(v))
-            out = replace(out, fx=camera.fx * s, fy=camera.fy * s)
-        else:
-            out = replace(out, **{name: getattr(camera, name) + float(v)})
-    return out
 
 
 def fit_rotation(
@@ -83,7 +72,7 @@ def fit_rotation(
     x0 = np.concatenate([cv2.Rodrigues(r0)[0].ravel(), np.zeros(len(free))])
 
     def predict(x: np.ndarray) -> tuple[np.ndarray, Intrinsics]:
-        cam = _with(camera, free, x[3:])
+        cam = with_update(camera, free, x[3:])
         rays = np.hstack([cam.pixels_to_normalised(xa), np.ones((len(xa), 1))])
         turned = rays @ cv2.Rodrigues(x[:3])[0].T
         z = np.where(turned[:, 2] > 1e-6, turned[:, 2], 1e-6)
@@ -98,8 +87,7 @@ def fit_rotation(
     uv, cam = predict(fit.x)
     res = uv - xb
     err = np.linalg.norm(res, axis=1)
-    inl = err <= 3 * huber_px
-    noise = max(1.4826 * float(np.median(np.abs(res[inl] if inl.any() else res))), NOISE_FLOOR_PX)
+    noise = robust_noise(res, huber_px)
     std: dict[str, float] = {}
     if free:
         try:

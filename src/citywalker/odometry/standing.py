@@ -12,12 +12,11 @@ from __future__ import annotations
 
 import copy
 
-import cv2
 import numpy as np
 
 from citywalker.camera import Intrinsics
 from citywalker.odometry.base import TrackedSegment
-from citywalker.odometry.flow import track_lk
+from citywalker.odometry.flow import corners_away_from, track_lk
 from citywalker.odometry.rotation_fit import fit_rotation
 
 END_REASON = "standing"  # the end reason of a standing run's segment
@@ -87,10 +86,6 @@ class StandingRuns:
         self._run_t, self._run_r, self._prev = [], [], None
 
     def _detect(self, img: np.ndarray) -> None:
-        mask = np.full(img.shape[:2], 255, np.uint8)
-        for x, y in self._pts.astype(int):
-            cv2.circle(mask, (int(x), int(y)), self.min_distance, 0, -1)
-        want = self.corners - len(self._pts)
-        c = cv2.goodFeaturesToTrack(img, want, self.quality, self.min_distance, mask=mask, blockSize=5)
+        c = corners_away_from(img, self._pts, self.corners - len(self._pts), self.quality, self.min_distance)
         if c is not None:
-            self._pts = np.vstack([self._pts, c.reshape(-1, 2).astype(np.float32)])
+            self._pts = np.vstack([self._pts, c.astype(np.float32)])
